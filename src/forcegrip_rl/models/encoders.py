@@ -1,0 +1,169 @@
+"""Per-feature-subset encoders of the ForceGrip observation (paper, "Networks").
+
+The observation arrives as five tensors (see ``forcegrip_rl.models.OBS_KEYS``): hand state H (186),
+object low-dim part of O (gravity, closest-point vectors, normals: 141), the global voxel grid GVS
+(9x5x10 cells), the 17 local voxel grids LVS (2160 cells) and task T (contact forces, trigger
+history, previous action: 86). Each subset gets its own encoder; :class:`ObservationEncoder`
+runs them and concatenates their features. With ``el_off=True`` (the paper's EL-off ablation) the
+hand, object and task vectors skip their encoders and enter the concatenation raw; the voxel
+encoders stay.
+
+Every module here takes plain tensors with any number of leading batch dimensions and knows
+nothing about TensorDicts or RL; ``forcegrip_rl.models.policy`` wraps them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+from torchrl.modules import MLP
+
+from forcegrip_rl.assets import load_hand_spec
+
+__all__ = [
+    "ACTIVATIONS",
+    "GlobalVoxelEncoder",
+    "LocalVoxelEncoder",
+    "ObservationEncoder",
+    "VectorEncoder",
+]
+
+ACTIVATIONS: dict[str, type[nn.Module]] = {"elu": nn.ELU, "relu": nn.ReLU, "silu": nn.SiLU, "tanh": nn.Tanh}
+
+
+class VectorEncoder(nn.Module):
+    """MLP over one flat feature vector, activation after every layer: (..., in) -> (..., widths[-1])."""
+
+    def __init__(self, in_features: int, widths: Sequence[int], activation: type[nn.Module]):
+        super().__init__()
+        self.out_features = widths[-1]
+        self.net = MLP(
+            in_features=in_features,
+            out_features=widths[-1],
+            num_cells=list(widths[:-1]),
+            activation_class=activation,
+            activate_last_layer=True,
+        )
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.net(x)
+
+
+class GlobalVoxelEncoder(nn.Module):
+    """Small 3D CNN over the wrist-mounted global voxel grid.
+
+    Input (..., 9, 5, 10) occupancies in [0, 1] (2 cm cells, grid axes as in ``meta_hand.json``).
+    Layers: one stride-1 3x3x3 conv per entry of ``channels`` but the last, then a stride-2 3x3x3
+    conv with ``channels[-1]`` filters (9x5x10 -> 5x3x5), flatten, linear to ``out_features``.
+    """
+
+    def __init__(
+        self,
+        grid_shape: Sequence[int],
+        channels: Sequence[int],
+        out_features: int,
+        activation: type[nn.Module],
+    ):
+        super().__init__()
+        self.grid_shape = tuple(grid_shape)
+        self.out_features = out_features
+        layers: list[nn.Module] = []
+        in_ch = 1
+        for i, ch in enumerate(channels):
+            stride = 2 if i == len(channels) - 1 else 1
+            layers += [nn.Conv3d(in_ch, ch, kernel_size=3, stride=stride, padding=1), activation()]
+            in_ch = ch
+        self.conv = nn.Sequential(*layers)
+        reduced = [(n - 1) // 2 + 1 for n in self.grid_shape]
+        self.proj = nn.Sequential(nn.Linear(in_ch * reduced[0] * reduced[1] * reduced[2], out_features), activation())
+
+    def forward(self, grid: torch.Tensor) -> torch.Tensor:
+        batch = grid.shape[:-3]
+        x = self.conv(grid.reshape(-1, 1, *self.grid_shape))
+        return self.proj(x.flatten(1)).reshape(*batch, self.out_features)
+
+
+class LocalVoxelEncoder(nn.Module):
+    """Per-grid encoder of the 17 local voxel sensors (palm and phalanges).
+
+    The flat (..., 2160) LVS vector is split into the 17 grids in observation order (shapes from
+    ``meta_hand.json``: 8x4x14, 6x4x14, 10x4x6, 4x4x4, ...). Each grid has its own linear layer to
+    ``grid_features`` values (a grid is one body part, so weights are not shared), then the 17
+    embeddings are concatenated and projected to ``out_features``. Per-grid rather than one MLP over
+    the flat vector, so that a phalanx's contact pattern is summarized before it is mixed with the
+    others.
+    """
+
+    def __init__(
+        self,
+        grid_shapes: Sequence[Sequence[int]],
+        grid_features: int,
+        out_features: int,
+        activation: type[nn.Module],
+    ):
+        super().__init__()
+        self.grid_sizes = [int(torch.tensor(s).prod()) for s in grid_shapes]
+        self.in_features = sum(self.grid_sizes)
+        self.out_features = out_features
+        self.grids = nn.ModuleList(nn.Sequential(nn.Linear(n, grid_features), activation()) for n in self.grid_sizes)
+        self.proj = nn.Sequential(nn.Linear(grid_features * len(self.grid_sizes), out_features), activation())
+
+    def forward(self, lvs: torch.Tensor) -> torch.Tensor:
+        parts = lvs.split(self.grid_sizes, dim=-1)
+        return self.proj(torch.cat([enc(p) for enc, p in zip(self.grids, parts)], dim=-1))
+
+
+class ObservationEncoder(nn.Module):
+    """All subset encoders side by side: (hand, object, gvs, lvs, task) -> (..., out_features).
+
+    Args:
+        hand_widths, object_widths, task_widths: MLP layer widths of the hand (186 in), object
+            (141 in) and task (86 in) encoders.
+        gvs_channels, gvs_features: conv channels and output width of :class:`GlobalVoxelEncoder`.
+        lvs_grid_features, lvs_features: per-grid and output widths of :class:`LocalVoxelEncoder`.
+        activation: key of :data:`ACTIVATIONS`.
+        el_off: EL-off ablation: no hand/object/task encoders, their raw vectors are concatenated.
+    """
+
+    HAND_DIM, OBJECT_DIM, TASK_DIM = 186, 141, 86
+
+    def __init__(
+        self,
+        *,
+        hand_widths: Sequence[int],
+        object_widths: Sequence[int],
+        task_widths: Sequence[int],
+        gvs_channels: Sequence[int],
+        gvs_features: int,
+        lvs_grid_features: int,
+        lvs_features: int,
+        activation: str,
+        el_off: bool,
+    ):
+        super().__init__()
+        act = ACTIVATIONS[activation]
+        spec = load_hand_spec()
+        self.el_off = el_off
+        if el_off:
+            self.hand, self.object, self.task = nn.Identity(), nn.Identity(), nn.Identity()
+            low_dim = self.HAND_DIM + self.OBJECT_DIM + self.TASK_DIM
+        else:
+            self.hand = VectorEncoder(self.HAND_DIM, hand_widths, act)
+            self.object = VectorEncoder(self.OBJECT_DIM, object_widths, act)
+            self.task = VectorEncoder(self.TASK_DIM, task_widths, act)
+            low_dim = hand_widths[-1] + object_widths[-1] + task_widths[-1]
+        self.gvs = GlobalVoxelEncoder(spec.gvs_shape, gvs_channels, gvs_features, act)
+        self.lvs = LocalVoxelEncoder(spec.lvs_shapes, lvs_grid_features, lvs_features, act)
+        self.out_features = low_dim + gvs_features + lvs_features
+
+    def forward(
+        self,
+        hand: torch.Tensor,
+        obj: torch.Tensor,
+        gvs: torch.Tensor,
+        lvs: torch.Tensor,
+        task: torch.Tensor,
+    ) -> torch.Tensor:
+        return torch.cat([self.hand(hand), self.object(obj), self.gvs(gvs), self.lvs(lvs), self.task(task)], dim=-1)

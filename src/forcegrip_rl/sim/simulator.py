@@ -1,0 +1,535 @@
+"""Batched ForceGrip hand simulator: N independent worlds (hand + one object each) on Newton's
+``SolverMuJoCo`` (mujoco_warp) with Newton's collision pipeline, CPU or CUDA.
+
+One *decision* (30 Hz) = ``substeps`` (4) physics steps of ``physics_dt`` (1/120 s). Per world:
+- the wrist is a kinematic root following a pose/velocity per physics step (world frame), written
+  into :attr:`HandSimulator.wrist_traj` by the caller before :meth:`step` (else it holds still);
+- the 23 finger DoFs are PD-driven to targets; an action is the change of each target, limited to
+  ``+-max_delta_deg`` per decision and to the joint limits;
+- the object is held at its spawn pose (kinematic, like resting on a table) for ``hold_time`` after
+  each reset, then released (the "table" is removed);
+- outputs (torch tensors on the simulator's device, wrist frame unless named ``_w``) are refreshed
+  after every :meth:`step` and :meth:`reset`.
+
+Gravity is -z in the world frame. All worlds sit at the world origin (Newton worlds never collide
+with each other).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+import warp as wp
+
+import newton
+from newton.sensors import SensorContact
+from forcegrip_rl.assets import HandSpec, load_hand_spec
+from forcegrip_rl.sim import kernels
+from forcegrip_rl.sim.hand import HandConfig, add_hand
+from forcegrip_rl.sim.objects import (
+    OBJECT_TYPES,
+    ObjectConfig,
+    add_object,
+    collision_bounds,
+    object_inertia,
+    random_quaternions,
+    sample_objects,
+)
+from forcegrip_rl.sim.rotations import quat_apply, quat_apply_inv, quat_mul
+
+__all__ = ["ContactOverflowError", "HandSimulator", "SimConfig"]
+
+GRAVITY = 9.81
+"""Gravity magnitude [m/s^2]; 1 kgf = GRAVITY N."""
+
+
+class ContactOverflowError(RuntimeError):
+    """The collision pipeline or the MuJoCo solver ran out of contact/constraint buffer space."""
+
+
+@dataclass
+class SimConfig:
+    """Physics settings. Every field is validated in ``__post_init__``."""
+
+    num_worlds: int = 4
+    """Number of parallel worlds N."""
+    device: str = "cpu"
+    """Warp/torch device: "cpu" or "cuda" / "cuda:K"."""
+    seed: int = 0
+    """Seed of the simulator's own random draws (objects, wrist rotation, initial hand pose)."""
+    physics_dt: float = 1.0 / 120.0
+    """Physics step [s] (ForceGrip: 120 Hz)."""
+    substeps: int = 4
+    """Physics steps per decision (ForceGrip: 4, i.e. 30 Hz decisions)."""
+    hold_time: float = 0.5
+    """Time after a reset during which the object is held kinematic [s]."""
+    max_delta_deg: float = 5.0
+    """Largest change of a DoF's PD target per decision [deg]."""
+    target_velocity: bool = True
+    """Drive each DoF's velocity target with delta / decision_dt (as the Unity demo does)."""
+    initial_pose: str = "open"
+    """Hand pose at reset: "open" (the flat OVR bind pose projected on the DoF axes) or "zero"
+    (ForceGrip's flexed zero pose, whose fingers fill the space in front of the palm)."""
+    initial_noise_deg: float = 5.0
+    """Uniform noise added to each DoF's initial angle (and target) at reset [deg]."""
+    random_wrist_rotation: bool = True
+    """Draw a uniformly random wrist orientation (world frame) at each reset."""
+    force_cap: float = 98.1
+    """Magnitude cap of each collider's decision-mean contact force [N] (10 kgf)."""
+    rigid_gap: float = 0.004
+    """Contact detection gap [m] (Newton's default 0.1 m is far too large for a hand)."""
+    contacts_per_world: int = 64
+    """Contact buffer size per world (Newton pipeline and MuJoCo nconmax); overflow is reported."""
+    njmax: int | None = None
+    """MuJoCo constraint rows per world; None lets Newton estimate it."""
+    solver_iterations: int = 20
+    """MuJoCo solver iterations."""
+    ls_iterations: int = 10
+    """MuJoCo line-search iterations."""
+    cone: str = "elliptic"
+    """Friction cone ("elliptic" or "pyramidal")."""
+    on_overflow: str = "raise"
+    """What a contact/constraint buffer overflow does: "raise" (ContactOverflowError) or "warn"."""
+    overflow_check_every: int = 30
+    """Check the (accumulated) overflow flags every this many decisions (a host sync)."""
+    check_actions: bool = True
+    """Reject non-finite actions with a ValueError (a host sync per decision)."""
+    cuda_graph: bool = True
+    """Capture the decision's physics steps in a CUDA graph (CUDA only)."""
+    hand: HandConfig = field(default_factory=HandConfig)
+    object: ObjectConfig = field(default_factory=ObjectConfig)
+
+    def __post_init__(self):
+        if self.num_worlds < 1:
+            raise ValueError(f"SimConfig.num_worlds must be >= 1, got {self.num_worlds}")
+        if not (self.physics_dt > 0.0 and self.substeps >= 1):
+            raise ValueError("SimConfig.physics_dt must be > 0 and substeps >= 1")
+        if self.initial_pose not in ("open", "zero"):
+            raise ValueError(f"SimConfig.initial_pose must be 'open' or 'zero', got {self.initial_pose!r}")
+        if self.on_overflow not in ("raise", "warn"):
+            raise ValueError(f"SimConfig.on_overflow must be 'raise' or 'warn', got {self.on_overflow!r}")
+        if self.cone not in ("elliptic", "pyramidal"):
+            raise ValueError(f"SimConfig.cone must be 'elliptic' or 'pyramidal', got {self.cone!r}")
+        if self.max_delta_deg <= 0.0 or self.force_cap <= 0.0 or self.hold_time < 0.0:
+            raise ValueError("SimConfig.max_delta_deg and force_cap must be > 0, hold_time >= 0")
+
+    @property
+    def decision_dt(self) -> float:
+        return self.physics_dt * self.substeps
+
+
+def _open_pose(spec: HandSpec) -> np.ndarray:
+    """The flat OVR bind pose in DoF coordinates [rad] (projected on the DoF axes, approximate)."""
+    from forcegrip_rl.assets import load_hand_json
+
+    offsets = [dof["zero_pose_angle_from_ovr_bind_deg_approx"] for j in load_hand_json()["joints"] for dof in j["dofs"]]
+    return np.clip(-np.deg2rad(offsets), spec.dof_lower, spec.dof_upper)
+
+
+class HandSimulator:
+    """N worlds of the ForceGrip hand and one object each. See the module docstring for timing and frames.
+
+    Outputs (attributes, refreshed after :meth:`step` / :meth:`reset`; shapes with N worlds):
+        joint_pos (N, 17, 3): joint origins (child-bone origins) in the wrist frame [m].
+        tip_pos (N, 5, 3): fingertips (Thumb..Pinky) in the wrist frame [m].
+        dof_pos, dof_vel, dof_acc (N, 23): DoF angles [rad], velocities [rad/s], accelerations over the
+            last physics step [rad/s^2], action order.
+        link_vel (N, 17, 3): link linear velocity (world velocity, wrist not subtracted) rotated into
+            the wrist frame [m/s].
+        contact_force (N, 19, 3): per-collider contact force from the object, mean over the decision's
+            physics steps, wrist frame, magnitude capped at ``force_cap`` [N].
+        grip_kgf (N,): total grip force = sum of the 19 force magnitudes [kgf].
+        gravity_dir (N, 3): gravity acceleration in the wrist frame [m/s^2].
+        wrist_pos_w, wrist_quat_w (N, 3/4): wrist pose, world frame.
+        object_pos, object_quat (N, 3/4): object pose in the wrist frame; object_pos_w, object_quat_w
+            in the world frame; object_spawn_pos (N, 3): its spawn position in the wrist frame.
+        object_type (N,) int64, object_size (N, 3) [m]: see :mod:`forcegrip_rl.sim.objects`.
+        dof_target (N, 23): current PD targets [rad]; last_delta (N, 23): the last clamped target change [rad].
+        body_pos_w, body_quat_w (N, 18, 3/4): hand body poses, world frame.
+        held (N,) bool: object still held kinematic.
+    """
+
+    def __init__(self, cfg: SimConfig):
+        self.cfg = cfg
+        self.spec = load_hand_spec()
+        self.device = wp.get_device(cfg.device)
+        self.torch_device = torch.device("cuda", self.device.ordinal) if self.device.is_cuda else torch.device("cpu")
+        if self.device.is_cuda:
+            # Torch and Warp share one (non-default) stream, so their work is ordered and capturable.
+            self._stream = torch.cuda.Stream(device=self.torch_device)
+            torch.cuda.set_stream(self._stream)
+            wp.set_stream(wp.stream_from_torch(self._stream), device=self.device)
+        n = cfg.num_worlds
+        self.num_worlds = n
+        self.generator = torch.Generator(device=self.torch_device).manual_seed(cfg.seed)
+        self._build(n)
+        self._allocate(n)
+        self.reset()
+
+    # ------------------------------------------------------------------ build
+    def _build(self, n: int) -> None:
+        cfg = self.cfg
+        world = newton.ModelBuilder(gravity=(0.0, 0.0, -GRAVITY))
+        world.rigid_gap = cfg.rigid_gap
+        hand = add_hand(world, self.spec, cfg.hand)
+        obj_body, obj_joint, obj_shape = add_object(world, cfg.object)
+        builder = newton.ModelBuilder(gravity=(0.0, 0.0, -GRAVITY))
+        builder.rigid_gap = cfg.rigid_gap
+        builder.replicate(world, n)
+        self.model = builder.finalize(device=self.device)
+        m = self.model
+        self.bodies_per_world = m.body_count // n
+        self.coords_per_world = m.joint_coord_count // n
+        self.dofs_per_world = m.joint_dof_count // n
+        self.shapes_per_world = m.shape_count // n
+        self._obj_body = obj_body
+        q_start = world.joint_q_start
+        qd_start = world.joint_qd_start
+        self._wrist_coord, self._wrist_dof = q_start[hand.wrist_joint], qd_start[hand.wrist_joint]
+        self._obj_coord, self._obj_dof = q_start[obj_joint], qd_start[obj_joint]
+        self._finger_coord = q_start[hand.finger_joints[0]]
+        self._finger_dof = qd_start[hand.finger_joints[0]]
+        self._obj_shape = obj_shape
+        self._capsules = hand.capsule_shapes
+        self._variant_of_type = {k: i for i, k in enumerate(k for k in OBJECT_TYPES if k != "mesh" or cfg.object.mesh is not None)}
+
+        self.solver = newton.solvers.SolverMuJoCo(
+            m,
+            use_mujoco_contacts=False,
+            nconmax=cfg.contacts_per_world,
+            njmax=cfg.njmax,
+            iterations=cfg.solver_iterations,
+            ls_iterations=cfg.ls_iterations,
+            cone=cfg.cone,
+        )
+        self.pipeline = newton.CollisionPipeline(
+            m, broad_phase="explicit", rigid_contact_max=cfg.contacts_per_world * n, verify_buffers=False
+        )
+        self.contacts = self.pipeline.contacts()
+        sensing = [w * self.shapes_per_world + s for w in range(n) for s in self._capsules]
+        self.sensor = SensorContact(m, sensing_shapes=sensing, request_contact_attributes=False)
+        kinds = set(self.sensor.solver_observable_kinds)
+        if not self.device.is_cpu:
+            kinds.add(self.solver.ObservableKind.OVERFLOW)
+        self.observables = self.solver.observables(kinds=kinds, contacts=self.contacts)
+        self.state_0, self.state_1 = m.state(), m.state()
+        self.control = m.control()
+        newton.eval_fk(m, m.joint_q, m.joint_qd, self.state_0)
+
+    def _allocate(self, n: int) -> None:
+        cfg, spec, dev = self.cfg, self.spec, self.torch_device
+        S, B, C, D = cfg.substeps, self.bodies_per_world, self.coords_per_world, self.dofs_per_world
+        wd = self.device
+        self._wrist_pos = wp.zeros((n, S), dtype=wp.vec3, device=wd)
+        self._wrist_rot = wp.zeros((n, S), dtype=wp.quat, device=wd)
+        self._wrist_v = wp.zeros((n, S), dtype=wp.vec3, device=wd)
+        self._wrist_w = wp.zeros((n, S), dtype=wp.vec3, device=wd)
+        self.wrist_traj = {
+            "pos": wp.to_torch(self._wrist_pos),
+            "quat": wp.to_torch(self._wrist_rot),
+            "lin_vel": wp.to_torch(self._wrist_v),
+            "ang_vel": wp.to_torch(self._wrist_w),
+        }
+        """Per-world wrist pose/velocity for each physics step of the next decision (world frame):
+        pos (N, S, 3) [m], quat (N, S, 4) xyzw, lin_vel (N, S, 3) [m/s], ang_vel (N, S, 3) [rad/s]."""
+        self._hold_left = wp.zeros(n, dtype=wp.int32, device=wd)
+        self._hold_pose = wp.zeros(n, dtype=wp.transform, device=wd)
+        self._force_sum = wp.zeros((n, len(self._capsules)), dtype=wp.vec3, device=wd)
+        self._views = {}
+        for st in (self.state_0, self.state_1):
+            self._views[id(st)] = (
+                st.joint_q.reshape((n, C)),
+                st.joint_qd.reshape((n, D)),
+                st.body_q.reshape((n, B)),
+                st.body_qd.reshape((n, B)),
+            )
+        # torch views of Newton's arrays
+        self._t_target = wp.to_torch(self.control.joint_target_q).view(n, C)[:, self._finger_coord : self._finger_coord + 23]
+        self._t_target_qd = wp.to_torch(self.control.joint_target_qd).view(n, D)[:, self._finger_dof : self._finger_dof + 23]
+        self._t_hold_left = wp.to_torch(self._hold_left)
+        self._t_hold_pose = wp.to_torch(self._hold_pose)
+        self._t_force_sum = wp.to_torch(self._force_sum)
+        self._t_shape_scale = wp.to_torch(self.model.shape_scale).view(n, self.shapes_per_world, 3)
+        self._t_shape_radius = wp.to_torch(self.model.shape_collision_radius).view(n, self.shapes_per_world)
+        self._t_aabb_lo = wp.to_torch(self.model.shape_collision_aabb_lower).view(n, self.shapes_per_world, 3)
+        self._t_aabb_hi = wp.to_torch(self.model.shape_collision_aabb_upper).view(n, self.shapes_per_world, 3)
+        self._t_mass = wp.to_torch(self.model.body_mass).view(n, B)
+        self._t_inv_mass = wp.to_torch(self.model.body_inv_mass).view(n, B)
+        self._t_inertia = wp.to_torch(self.model.body_inertia).view(n, B, 3, 3)
+        self._t_inv_inertia = wp.to_torch(self.model.body_inv_inertia).view(n, B, 3, 3)
+        self._t_com = wp.to_torch(self.model.body_com).view(n, B, 3)
+        self._variant = wp.zeros(n, dtype=wp.int32, device=wd)
+        self._t_variant = wp.to_torch(self._variant)
+        self._variant_bodies = wp.array(
+            np.arange(n, dtype=np.int32) * B + self._obj_body, dtype=wp.int32, device=wd
+        )
+        self._art_mask = wp.zeros(self.model.articulation_count, dtype=wp.bool, device=wd)
+        self._t_art_mask = wp.to_torch(self._art_mask).view(n, -1)
+        if self.observables.overflow is not None:
+            self._t_overflow = wp.to_torch(self.observables.overflow)
+            self._overflow_acc = torch.zeros(n, dtype=torch.int32, device=dev)
+        else:
+            self._t_overflow = None
+        self._contact_counter = wp.to_torch(self.contacts.rigid_contact_count)
+        self._max_contacts_seen = torch.zeros((), dtype=torch.int32, device=dev)
+        self.overflow_count = 0
+        """Decisions (summed over checks) in which some world overflowed a contact/constraint buffer."""
+
+        f = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float32, device=dev)  # noqa: E731
+        self.dof_lower, self.dof_upper = f(spec.dof_lower), f(spec.dof_upper)
+        self._init_pose = f(_open_pose(spec) if cfg.initial_pose == "open" else np.zeros(23))
+        self._tip_body = torch.as_tensor(spec.tip_body, device=dev)
+        self._tip_offset = f(spec.tip_offset)
+        self.max_delta = math.radians(cfg.max_delta_deg)
+        self.hold_steps = int(round(cfg.hold_time / cfg.physics_dt))
+        self.object_type = torch.zeros(n, dtype=torch.long, device=dev)
+        self.object_size = torch.zeros(n, 3, device=dev)
+        self.object_spawn_pos = torch.zeros(n, 3, device=dev)
+        self.last_delta = torch.zeros(n, 23, device=dev)
+        self.dof_acc = torch.zeros(n, 23, device=dev)
+        self.contact_force = torch.zeros(n, len(self._capsules), 3, device=dev)
+        self.grip_kgf = torch.zeros(n, device=dev)
+        self._decisions = 0
+        self._graph = None
+        mesh = self.cfg.object.mesh
+        self._mesh_inertia = None
+        if mesh is not None:
+            inertia = np.diag(np.asarray(mesh.moment_inertia)) / max(float(mesh.mass), 1e-12) * cfg.object.mass
+            self._mesh_inertia = f(inertia)
+
+    # ------------------------------------------------------------------ views
+    def _torch_state(self, st):
+        n = self.num_worlds
+        return (
+            wp.to_torch(st.joint_q).view(n, self.coords_per_world),
+            wp.to_torch(st.joint_qd).view(n, self.dofs_per_world),
+            wp.to_torch(st.body_q).view(n, self.bodies_per_world, 7),
+            wp.to_torch(st.body_qd).view(n, self.bodies_per_world, 6),
+        )
+
+    # ------------------------------------------------------------------ reset
+    @torch.no_grad()
+    def reset(self, mask: torch.Tensor | None = None) -> None:
+        """Start new episodes in the worlds where ``mask`` (N,) bool is True (all if None): new
+        random object (type, size, rotation, offset), wrist rotation and initial hand pose, object
+        held for ``hold_time``. Other worlds are left bit-identical. Random draws are made for all
+        worlds and applied only to the masked ones, so the stream of draws does not depend on mask."""
+        n, dev, cfg = self.num_worlds, self.torch_device, self.cfg
+        if mask is None:
+            mask = torch.ones(n, dtype=torch.bool, device=dev)
+        mask = mask.to(device=dev, dtype=torch.bool).reshape(n)
+        g = self.generator
+        obj_type, size, pos, quat = sample_objects(n, cfg.object, g, dev)
+        wrist_q = (
+            random_quaternions(n, g, dev)
+            if cfg.random_wrist_rotation
+            else torch.tensor([0.0, 0.0, 0.0, 1.0], device=dev).repeat(n, 1)
+        )
+        noise = (torch.rand(n, 23, generator=g, device=dev) * 2.0 - 1.0) * math.radians(cfg.initial_noise_deg)
+        dof0 = torch.clamp(self._init_pose + noise, self.dof_lower, self.dof_upper)
+        m = mask[:, None]
+
+        jq, jqd, _, _ = self._torch_state(self.state_0)
+        wrist_p = torch.zeros(n, 3, device=dev)
+        jq[:, self._wrist_coord : self._wrist_coord + 3] = torch.where(m, wrist_p, jq[:, self._wrist_coord : self._wrist_coord + 3])
+        jq[:, self._wrist_coord + 3 : self._wrist_coord + 7] = torch.where(m, wrist_q, jq[:, self._wrist_coord + 3 : self._wrist_coord + 7])
+        fc = self._finger_coord
+        jq[:, fc : fc + 23] = torch.where(m, dof0, jq[:, fc : fc + 23])
+        obj_pw = wrist_p + quat_apply(wrist_q, pos)
+        obj_qw = quat_mul(wrist_q, quat)
+        oc = self._obj_coord
+        jq[:, oc : oc + 3] = torch.where(m, obj_pw, jq[:, oc : oc + 3])
+        jq[:, oc + 3 : oc + 7] = torch.where(m, obj_qw, jq[:, oc + 3 : oc + 7])
+        jqd.masked_fill_(m, 0.0)
+        self._t_target.copy_(torch.where(m, dof0, self._t_target))
+        self._t_target_qd.masked_fill_(m, 0.0)
+        self._t_hold_pose.copy_(torch.where(m, torch.cat([obj_pw, obj_qw], -1), self._t_hold_pose))
+        self._t_hold_left.copy_(torch.where(mask, torch.full_like(self._t_hold_left, self.hold_steps), self._t_hold_left))
+
+        # object variant, size, mass properties
+        variant_ids = torch.tensor(
+            [self._variant_of_type.get(k, -1) for k in OBJECT_TYPES], dtype=torch.int32, device=dev
+        )
+        self._t_variant.copy_(torch.where(mask, variant_ids[obj_type], torch.full_like(self._t_variant, -1)))
+        flags = self.model.select_body_variants(self._variant, bodies=self._variant_bodies)
+        self.object_type = torch.where(mask, obj_type, self.object_type)
+        self.object_size = torch.where(m, size, self.object_size)
+        self.object_spawn_pos = torch.where(m, pos, self.object_spawn_pos)
+        self._write_object_shape(mask)
+        self.solver.notify_model_changed(flags | int(newton.ModelFlags.SHAPE_PROPERTIES)
+                                         | int(newton.ModelFlags.BODY_INERTIAL_PROPERTIES))
+
+        # forward kinematics of the reset worlds only
+        self._t_art_mask.copy_(m.expand_as(self._t_art_mask))
+        newton.eval_fk(self.model, self.state_0.joint_q, self.state_0.joint_qd, self.state_0, mask=self._art_mask)
+        self._hold_wrist()
+        self._t_force_sum.masked_fill_(m[:, :, None], 0.0)
+        self.last_delta.masked_fill_(m, 0.0)
+        self.dof_acc.masked_fill_(m, 0.0)
+        self._refresh_outputs()
+
+    def _write_object_shape(self, mask: torch.Tensor) -> None:
+        """Write per-world object size, broad-phase bounds and mass properties (masked worlds)."""
+        t, size, m = self.object_type, self.object_size, mask[:, None]
+        r = self._obj_shape
+        newton_scale = torch.where((t == 2)[:, None], torch.stack([size[:, 0], size[:, 2], torch.zeros_like(size[:, 0])], -1), size)
+        newton_scale = torch.where((t == 3)[:, None], torch.ones_like(size), newton_scale)
+        radius, half = collision_bounds(t, size)
+        self._t_shape_scale[:, r] = torch.where(m, newton_scale, self._t_shape_scale[:, r])
+        self._t_shape_radius[:, r] = torch.where(mask, radius, self._t_shape_radius[:, r])
+        self._t_aabb_lo[:, r] = torch.where(m, -half, self._t_aabb_lo[:, r])
+        self._t_aabb_hi[:, r] = torch.where(m, half, self._t_aabb_hi[:, r])
+        b = self._obj_body
+        mass = self.cfg.object.mass
+        inertia = object_inertia(t, size, mass, self._mesh_inertia)
+        self._t_mass[:, b] = torch.where(mask, torch.full_like(self._t_mass[:, b], mass), self._t_mass[:, b])
+        self._t_inv_mass[:, b] = torch.where(mask, torch.full_like(self._t_mass[:, b], 1.0 / mass), self._t_inv_mass[:, b])
+        self._t_inertia[:, b] = torch.where(m[:, :, None], torch.diag_embed(inertia), self._t_inertia[:, b])
+        self._t_inv_inertia[:, b] = torch.where(m[:, :, None], torch.diag_embed(1.0 / inertia), self._t_inv_inertia[:, b])
+        self._t_com[:, b] = torch.where(m, torch.zeros_like(size), self._t_com[:, b])
+
+    def _hold_wrist(self) -> None:
+        """Fill the wrist trajectory with the current wrist pose and zero velocity (hold still)."""
+        jq = self._torch_state(self.state_0)[0]
+        wc = self._wrist_coord
+        self.wrist_traj["pos"].copy_(jq[:, None, wc : wc + 3].expand_as(self.wrist_traj["pos"]))
+        self.wrist_traj["quat"].copy_(jq[:, None, wc + 3 : wc + 7].expand_as(self.wrist_traj["quat"]))
+        self.wrist_traj["lin_vel"].zero_()
+        self.wrist_traj["ang_vel"].zero_()
+
+    # ------------------------------------------------------------------ step
+    @torch.no_grad()
+    def step(self, action: torch.Tensor) -> None:
+        """Advance one decision. ``action`` (N, 23) in [-1, 1] (values outside are clipped): the change
+        of each DoF's PD target as a fraction of ``max_delta_deg``. Uses :attr:`wrist_traj`, then
+        resets it to hold the new wrist pose."""
+        n = self.num_worlds
+        action = torch.as_tensor(action, device=self.torch_device, dtype=torch.float32)
+        if action.shape != (n, 23):
+            raise ValueError(f"action must have shape ({n}, 23), got {tuple(action.shape)}")
+        if self.cfg.check_actions and not bool(torch.isfinite(action).all()):
+            bad = (~torch.isfinite(action)).any(dim=1).nonzero().flatten().tolist()
+            raise ValueError(f"non-finite action (NaN/inf) in worlds {bad[:10]}")
+        delta = action.clamp(-1.0, 1.0) * self.max_delta
+        target = torch.clamp(self._t_target + delta, self.dof_lower, self.dof_upper)
+        self.last_delta = target - self._t_target
+        self._t_target.copy_(target)
+        if self.cfg.target_velocity:
+            self._t_target_qd.copy_(self.last_delta / self.cfg.decision_dt)
+        self._t_force_sum.zero_()
+
+        if self.device.is_cuda and self.cfg.cuda_graph:
+            if self._graph is None:
+                with wp.ScopedCapture(device=self.device) as cap:
+                    self._physics_steps()
+                self._graph = cap.graph
+            wp.capture_launch(self._graph)
+        else:
+            self._physics_steps()
+        self._after_step()
+
+    def _physics_steps(self) -> None:
+        cfg = self.cfg
+        for s in range(cfg.substeps):
+            jq, jqd, bq, bqd = self._views[id(self.state_0)]
+            wp.launch(
+                kernels.drive_roots,
+                dim=self.num_worlds,
+                inputs=[
+                    s, self._wrist_pos, self._wrist_rot, self._wrist_v, self._wrist_w,
+                    self._hold_left, self._hold_pose,
+                    self._wrist_coord, self._wrist_dof, self._obj_coord, self._obj_dof, self._obj_body,
+                    jq, jqd, bq, bqd,
+                ],
+                device=self.device,
+            )
+            self.pipeline.collide(self.state_0, self.contacts)
+            self.solver.step(self.state_0, self.state_1, self.control, self.contacts, cfg.physics_dt,
+                             observables=self.observables)
+            self.sensor.update(self.state_1, self.contacts, observables=self.observables)
+            wp.launch(
+                kernels.accumulate_forces,
+                dim=self.num_worlds * len(self._capsules),
+                inputs=[self.sensor.total_force, len(self._capsules), self._force_sum],
+                device=self.device,
+            )
+            self.state_0, self.state_1 = self.state_1, self.state_0
+
+    def _after_step(self) -> None:
+        cfg = self.cfg
+        _, qd_now, _, _ = self._torch_state(self.state_0)
+        _, qd_prev, _, _ = self._torch_state(self.state_1)
+        fd = self._finger_dof
+        self.dof_acc = (qd_now[:, fd : fd + 23] - qd_prev[:, fd : fd + 23]) / cfg.physics_dt
+        self._decisions += 1
+        if self._t_overflow is not None:
+            self._overflow_acc |= self._t_overflow
+        self._max_contacts_seen = torch.maximum(self._max_contacts_seen, self._contact_counter[0])
+        if self._decisions % cfg.overflow_check_every == 0:
+            self.check_overflow()
+        self._hold_wrist()
+        self._refresh_outputs()
+
+    def check_overflow(self) -> int:
+        """Read the accumulated overflow flags (host sync); raise or warn per ``on_overflow``.
+        Returns the number of worlds that overflowed since the last check."""
+        worlds = 0
+        if self._t_overflow is not None:
+            worlds = int((self._overflow_acc != 0).sum())
+            bits = int(self._overflow_acc.max())
+            self._overflow_acc.zero_()
+        else:  # CPU backend: compare the live contact count with the pipeline's capacity
+            peak = int(self._max_contacts_seen)
+            worlds = int(peak >= self.contacts.rigid_contact_max)
+            bits = peak
+        if worlds:
+            self.overflow_count += worlds
+            msg = (
+                f"contact/constraint buffer overflow in {worlds} world(s) (flags {bits:#x}); contacts were "
+                f"dropped. Increase SimConfig.contacts_per_world (now {self.cfg.contacts_per_world}) or njmax."
+            )
+            if self.cfg.on_overflow == "raise":
+                raise ContactOverflowError(msg)
+            warnings.warn(msg, RuntimeWarning, stacklevel=2)
+        return worlds
+
+    @property
+    def max_contacts_seen(self) -> int:
+        """Largest total rigid contact count seen in a physics step so far (host sync)."""
+        return int(self._max_contacts_seen)
+
+    # ------------------------------------------------------------------ outputs
+    def _refresh_outputs(self) -> None:
+        cfg = self.cfg
+        jq, jqd, bq, bqd = self._torch_state(self.state_0)
+        B = self.bodies_per_world
+        hand_q = bq[:, : B - 1]
+        wrist_p, wrist_q = hand_q[:, 0, :3], hand_q[:, 0, 3:]
+        self.wrist_pos_w, self.wrist_quat_w = wrist_p, wrist_q
+        self.body_pos_w, self.body_quat_w = hand_q[..., :3], hand_q[..., 3:]
+        wq = wrist_q[:, None, :]
+        rel = hand_q[:, 1:, :3] - wrist_p[:, None, :]
+        self.joint_pos = quat_apply_inv(wq, rel)
+        tb = self._tip_body
+        tip_w = hand_q[:, tb, :3] + quat_apply(hand_q[:, tb, 3:], self._tip_offset.expand(self.num_worlds, -1, -1))
+        self.tip_pos = quat_apply_inv(wq, tip_w - wrist_p[:, None, :])
+        fc, fd = self._finger_coord, self._finger_dof
+        self.dof_pos = jq[:, fc : fc + 23]
+        self.dof_vel = jqd[:, fd : fd + 23]
+        self.link_vel = quat_apply_inv(wq, bqd[:, 1 : B - 1, :3])
+        self.dof_target = self._t_target
+        ob = bq[:, self._obj_body]
+        self.object_pos_w, self.object_quat_w = ob[:, :3], ob[:, 3:]
+        self.object_pos = quat_apply_inv(wrist_q, ob[:, :3] - wrist_p)
+        self.object_quat = quat_mul(torch.cat([-wrist_q[:, :3], wrist_q[:, 3:]], -1), ob[:, 3:])
+        self.gravity_dir = quat_apply_inv(wrist_q, torch.tensor([0.0, 0.0, -GRAVITY], device=self.torch_device).expand(self.num_worlds, 3))
+        f = quat_apply_inv(wq, self._t_force_sum / cfg.substeps)
+        mag = f.norm(dim=-1, keepdim=True)
+        f = f * torch.clamp(cfg.force_cap / mag.clamp_min(1e-12), max=1.0)
+        self.contact_force = f
+        self.grip_kgf = f.norm(dim=-1).sum(-1) / GRAVITY
+        self.held = self._t_hold_left > 0
