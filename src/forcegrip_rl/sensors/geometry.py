@@ -38,12 +38,12 @@ OBJ_BOX = wp.constant(1)
 OBJ_CYLINDER = wp.constant(2)
 OBJ_MESH = wp.constant(3)
 
-ELLIPSOID_MAX_ITERS = wp.constant(160)
-"""Bisection cap (float64); it stops earlier once ELLIPSOID_REL_TOL is met."""
+ELLIPSOID_MAX_ITERS = wp.constant(100)
+"""Cap on the safeguarded-Newton iterations (float64); ELLIPSOID_REL_TOL normally ends them in < 10."""
 
-ELLIPSOID_REL_TOL = wp.constant(wp.float64(1.0e-10))
-"""Bisection stops when the bracket on s is below this fraction of s + 1 (>= every s + r_i), so the
-nearest point's coordinates carry a relative error below it (~1e-11 m at the sizes here)."""
+ELLIPSOID_REL_TOL = wp.constant(wp.float64(1.0e-12))
+"""The iteration stops when its step on s is below this fraction of s + 1 (<= every s + r_i), so the
+nearest point's coordinates carry a relative error of about this size."""
 
 MESH_NORMAL_EPS = wp.constant(1.0e-5)
 """Below this distance [m] outside a mesh, the face normal replaces the (noisy) direction p - q."""
@@ -96,7 +96,7 @@ def box_surface(p: wp.vec3, half: wp.vec3):
         return _surface_point(q, (p - q) / d, d)
     # inside (or on the surface): push the coordinate with the smallest clearance onto its face
     gap = half - wp.vec3(wp.abs(p[0]), wp.abs(p[1]), wp.abs(p[2]))
-    axis = wp.int32(wp.argmax(gap))
+    axis = wp.int32(wp.argmin(gap))
     s = _sign(p[axis])
     q[axis] = s * half[axis]
     n = wp.vec3(0.0)
@@ -126,12 +126,45 @@ def cylinder_surface(p: wp.vec3, radius: float, half_height: float):
 
 @wp.func
 def _ellipsoid_g(s: wp.float64, r: wp.vec3d, z: wp.vec3d):
-    """Eberly's G(s) = sum_i (r_i z_i / (s + r_i))^2 - 1, decreasing in s > -1."""
+    """Eberly's G(s) = sum_i (r_i z_i / (s + r_i))^2 - 1 (convex, decreasing in s > -1) and G'(s)."""
     g = wp.float64(-1.0)
+    dg = wp.float64(0.0)
     for i in range(3):
-        t = r[i] * z[i] / (s + r[i])
-        g += t * t
-    return g
+        if z[i] > wp.float64(0.0):  # zero terms stay zero, also at s = -r_i
+            t = r[i] * z[i] / (s + r[i])
+            g += t * t
+            dg -= wp.float64(2.0) * t * t / (s + r[i])
+    return g, dg
+
+
+@wp.func
+def _ellipsoid_root(s_lo: wp.float64, s_hi: wp.float64, r: wp.vec3d, z: wp.vec3d):
+    """Root of G in the bracket [s_lo, s_hi] (G(s_lo) >= 0 >= G(s_hi)): Newton steps, with a
+    bisection whenever a step would leave the bracket or shrink it too slowly (rtsafe)."""
+    half = wp.float64(0.5)
+    s = half * (s_lo + s_hi)
+    step = s_hi - s_lo
+    step_old = step
+    g, dg = _ellipsoid_g(s, r, z)
+    for _ in range(ELLIPSOID_MAX_ITERS):
+        if ((s - s_hi) * dg - g) * ((s - s_lo) * dg - g) > wp.float64(0.0) or wp.abs(
+            wp.float64(2.0) * g
+        ) > wp.abs(step_old * dg):
+            step_old = step
+            step = half * (s_hi - s_lo)
+            s = s_lo + step
+        else:
+            step_old = step
+            step = g / dg
+            s = s - step
+        if wp.abs(step) <= ELLIPSOID_REL_TOL * (s_lo + wp.float64(1.0)):
+            break
+        g, dg = _ellipsoid_g(s, r, z)
+        if g > wp.float64(0.0):
+            s_lo = s
+        else:
+            s_hi = s
+    return s
 
 
 @wp.func
@@ -140,7 +173,8 @@ def ellipsoid_surface(p: wp.vec3, axes: wp.vec3):
 
     Eberly, "Distance from a point to an ellipse, an ellipsoid, or a hyperellipsoid" (2013): the
     nearest point is x_i = r_i y_i / (s + r_i) (y = |p| per axis, r_i = (a_i / a_min)^2,
-    z_i = y_i / a_i), s the root of G(s) found by float64 bisection. When y is zero on the smallest
+    z_i = y_i / a_i), s the root of G(s), bracketed as in Eberly and found by safeguarded Newton
+    in float64. When y is zero on the smallest
     axis and the point lies deep enough inside, the root sits at s = -1 and x leaves the y = 0
     plane along that axis. No sorting of the axes is needed.
     """
@@ -179,15 +213,7 @@ def ellipsoid_surface(p: wp.vec3, axes: wp.vec3):
         s_hi = zero
         if g0 > zero:
             s_hi = wp.length(wp.cw_mul(r, z)) - one
-        for _ in range(ELLIPSOID_MAX_ITERS):
-            s = wp.float64(0.5) * (s_lo + s_hi)
-            if s == s_lo or s == s_hi or s_hi - s_lo <= ELLIPSOID_REL_TOL * (s_lo + one):
-                break
-            if _ellipsoid_g(s, r, z) > zero:
-                s_lo = s
-            else:
-                s_hi = s
-        s = wp.float64(0.5) * (s_lo + s_hi)
+        s = _ellipsoid_root(s_lo, s_hi, r, z)
         for i in range(3):
             if z[i] > zero:
                 x[i] = r[i] * y[i] / (s + r[i])

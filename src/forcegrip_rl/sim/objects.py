@@ -62,6 +62,8 @@ class ObjectConfig:
     palm_clearance_y: float = -0.04
     """The object's highest point along wrist +y (towards the back of the hand) is kept at or below
     this [m], so no object starts inside the palm or the open fingers."""
+    fixed_size: tuple[float, float, float] | None = None
+    """If set, every object has exactly this size [m] (see module docstring) instead of a random scale."""
     mesh: object | None = field(default=None, repr=False)
     """Optional ``trimesh.Trimesh`` (object frame, metres) used when ``types`` contains ``"mesh"``."""
 
@@ -164,6 +166,8 @@ def sample_objects(
     lo, hi = cfg.scale_range
     scale = lo + (hi - lo) * torch.rand(n, 3, generator=generator, device=device)
     size = cfg.base_half_size * scale
+    if cfg.fixed_size is not None:
+        size = torch.tensor(cfg.fixed_size, dtype=size.dtype, device=device).expand(n, 3).clone()
     size[:, 1] = torch.where(obj_type == 2, size[:, 0], size[:, 1])  # tied radial scale
     if cfg.mesh is not None:
         half = torch.as_tensor(np.ptp(np.asarray(cfg.mesh.vertices), axis=0) / 2.0, dtype=size.dtype, device=device)

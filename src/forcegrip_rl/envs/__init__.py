@@ -1,0 +1,7 @@
+"""The ForceGrip RL environment (TorchRL)."""
+
+from forcegrip_rl.envs.config import CAN_SIZE, EnvConfig
+from forcegrip_rl.envs.factory import make_env, make_sim_config
+from forcegrip_rl.envs.forcegrip_env import ForceGripEnv
+
+__all__ = ["CAN_SIZE", "EnvConfig", "ForceGripEnv", "make_env", "make_sim_config"]

@@ -1,0 +1,160 @@
+"""`ForceGripEnv`: the batched hand simulator as a TorchRL ``EnvBase`` (batch_size [N]).
+
+The base env is the physics plus the observations that come straight out of it; the trigger, the
+wrist motion, the geometry sensors, the rewards, the episode limit and the grouping of observations
+are transforms (see :func:`forcegrip_rl.envs.make_env`).
+
+Keys written by the base env (wrist frame, SI units, float32):
+    ("obs", "hand") (N, 186): joint+tip positions (66) [m], DoF angles (23) [rad], link linear
+        velocities (51) [m/s], DoF velocities (23) [rad/s], DoF accelerations * physics_dt (23) [rad/s].
+    "gravity" (N, 3): gravity in the wrist frame [m/s^2].
+    "contact_force" (N, 57): per-collider decision-mean contact force (19 x 3) [N], capped at 98.1 N.
+    "grip_kgf" (N, 1): total grip force (sum of the 19 magnitudes) [kgf].
+    "prev_action" (N, 23): the last applied (clamped) target change [rad].
+    "object_drift" (N, 1): distance of the object from its spawn position, wrist frame [m].
+    "held" (N, 1) bool: the object is still held kinematic.
+    "reward" (N, 1): 0 here; reward transforms add their terms.
+    "terminated": object_drift > termination_distance (never while held).
+Action: "action" (N, 23) in [-1, 1], the change of each DoF target as a fraction of max_delta_deg.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from forcegrip_rl.sensors import ObjectGeometry
+from forcegrip_rl.sim import HandSimulator, SimConfig
+
+__all__ = ["ForceGripEnv"]
+
+HAND_DIM = 186
+
+
+class ForceGripEnv(EnvBase):
+    """Physics of N ForceGrip worlds as a TorchRL env.
+
+    Args:
+        sim_cfg: simulator settings (its ``num_worlds`` and ``device`` define batch size and device).
+        termination_distance: early termination when the object drifts farther than this from its
+            spawn position in the wrist frame [m] (ForceGrip: 0.1).
+    """
+
+    batch_locked = True
+
+    def __init__(self, sim_cfg: SimConfig, termination_distance: float = 0.1):
+        if termination_distance <= 0.0:
+            raise ValueError(f"termination_distance must be > 0, got {termination_distance}")
+        self.sim = HandSimulator(sim_cfg)
+        super().__init__(batch_size=torch.Size([sim_cfg.num_worlds]), device=self.sim.torch_device)
+        self.termination_distance = float(termination_distance)
+        self.generator = self.sim.generator
+        """The one random generator of the env and its transforms (its state is the env's RNG state)."""
+        n = sim_cfg.num_worlds
+        f = lambda *s: Unbounded(shape=(n, *s), dtype=torch.float32, device=self.device)  # noqa: E731
+        self.observation_spec = Composite(
+            obs=Composite(hand=f(HAND_DIM), shape=(n,), device=self.device),
+            gravity=f(3),
+            contact_force=f(57),
+            grip_kgf=f(1),
+            prev_action=f(23),
+            object_drift=f(1),
+            held=Categorical(2, shape=(n, 1), dtype=torch.bool, device=self.device),
+            shape=(n,),
+            device=self.device,
+        )
+        self.action_spec = Bounded(-1.0, 1.0, shape=(n, 23), dtype=torch.float32, device=self.device)
+        self.reward_spec = f(1)
+        bool_spec = lambda: Categorical(2, shape=(n, 1), dtype=torch.bool, device=self.device)  # noqa: E731
+        self.done_spec = Composite(done=bool_spec(), terminated=bool_spec(), shape=(n,), device=self.device)
+        self._obj_type = torch.zeros(n, dtype=torch.int32, device=self.device)
+        self._obj_size = torch.zeros(n, 3, device=self.device)
+        self._obj_pose = torch.zeros(n, 7, device=self.device)
+        self._mesh = None
+        mesh = sim_cfg.object.mesh
+        if mesh is not None:
+            import warp as wp
+
+            self._mesh = wp.Mesh(
+                points=wp.array(mesh.vertices, dtype=wp.vec3, device=self.sim.device),
+                indices=wp.array(mesh.faces.ravel(), dtype=wp.int32, device=self.sim.device),
+            )
+        self._geometry = ObjectGeometry.from_torch(
+            self._obj_type, self._obj_size, self._obj_pose, self._mesh.id if self._mesh is not None else 0
+        )
+
+    def body_q_view(self) -> torch.Tensor:
+        """The simulator's body poses (N, bodies, 7) [m, xyzw], world frame (a view, no copy)."""
+        s = self.sim
+        return s._torch_state(s.state_0)[2]
+
+    def object_geometry(self) -> ObjectGeometry:
+        """The current objects for the geometry sensors (type, size, world pose), updated in place."""
+        s = self.sim
+        self._obj_type.copy_(s.object_type)
+        self._obj_size.copy_(s.object_size)
+        self._obj_pose.copy_(torch.cat([s.object_pos_w, s.object_quat_w], -1))
+        return self._geometry
+
+    # -------------------------------------------------------------- helpers
+    def _observe(self) -> TensorDict:
+        s = self.sim
+        n = s.num_worlds
+        hand = torch.cat(
+            [
+                torch.cat([s.joint_pos, s.tip_pos], 1).reshape(n, 66),
+                s.dof_pos,
+                s.link_vel.reshape(n, 51),
+                s.dof_vel,
+                s.dof_acc * s.cfg.physics_dt,
+            ],
+            dim=1,
+        )
+        drift = (s.object_pos - s.object_spawn_pos).norm(dim=-1, keepdim=True)
+        held = s.held[:, None]
+        terminated = (drift > self.termination_distance) & ~held
+        return TensorDict(
+            {
+                ("obs", "hand"): hand,
+                "gravity": s.gravity_dir.clone(),
+                "contact_force": s.contact_force.reshape(n, 57),
+                "grip_kgf": s.grip_kgf[:, None],
+                "prev_action": s.last_delta.clone(),
+                "object_drift": drift,
+                "held": held,
+                "terminated": terminated,
+                "done": terminated.clone(),
+            },
+            batch_size=self.batch_size,
+            device=self.device,
+        )
+
+    # -------------------------------------------------------------- EnvBase
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        mask = None
+        if tensordict is not None and "_reset" in tensordict.keys():
+            mask = tensordict.get("_reset").reshape(self.batch_size)
+        self.sim.reset(mask)
+        out = self._observe()
+        out["terminated"].zero_()
+        out["done"].zero_()
+        return out
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        self.sim.step(tensordict.get("action"))
+        out = self._observe()
+        out.set("reward", torch.zeros(*self.batch_size, 1, device=self.device))
+        return out
+
+    def _set_seed(self, seed: int | None) -> None:
+        if seed is not None:
+            self.generator.manual_seed(int(seed))
+
+    def get_rng_state(self) -> torch.Tensor:
+        """State of the env's random generator (simulator and every transform draw from it)."""
+        return self.generator.get_state()
+
+    def set_rng_state(self, state: torch.Tensor) -> None:
+        self.generator.set_state(state)

@@ -1,0 +1,283 @@
+"""ForceGrip actor-critic: observation normalizer, Gaussian policy and value network.
+
+Data flow of one decision (all TensorDict keys are batch-first, any batch shape)::
+
+    ("obs","hand"|"object"|"task")  --ObsNormalizer-->  ("obs_norm","hand"|"object"|"task")
+    ("obs_norm",*), ("obs","gvs"), ("obs","lvs")  --actor-->  "loc", "scale", "action", "action_log_prob"
+    ("obs_norm",*), ("obs","gvs"), ("obs","lvs")  --critic-->  "state_value"
+
+The normalizer writes separate keys, so a rollout stores the normalized inputs the policy saw and
+the PPO loss replays exactly those, whenever the running statistics are updated. Actor and critic
+have the same architecture (:class:`~forcegrip_rl.models.encoders.ObservationEncoder` + MLP
+trunk) and separate weights. Actions are 23 values in [-1, 1] (fraction of the +-5 deg per-decision
+PD-target change), drawn from a TanhNormal with a state-independent scale.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import AddStateIndependentNormalScale, TensorDictModule, TensorDictModuleBase, TensorDictSequential
+from torch import nn
+from torchrl.data import Bounded, Composite
+from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
+
+from forcegrip_rl.models.encoders import ACTIVATIONS, ObservationEncoder
+
+__all__ = [
+    "ACTION_DIM",
+    "NET_IN_KEYS",
+    "NORMALIZED_KEYS",
+    "OBS_KEYS",
+    "ForceGripAgent",
+    "ModelConfig",
+    "ObsNormalizer",
+    "PolicyNet",
+    "RunningMeanStd",
+    "ValueNet",
+    "format_parameter_counts",
+    "make_agent",
+    "parameter_counts",
+]
+
+ACTION_DIM = 23
+OBS_KEYS = {
+    "hand": ("obs", "hand"),
+    "object": ("obs", "object"),
+    "gvs": ("obs", "gvs"),
+    "lvs": ("obs", "lvs"),
+    "task": ("obs", "task"),
+}
+"""Env observation keys: hand (186), object (141), gvs (9,5,10), lvs (2160), task (86); float32."""
+NORMALIZED_KEYS = {name: ("obs_norm", name) for name in ("hand", "object", "task")}
+"""Keys the :class:`ObsNormalizer` writes (the voxel grids are already in [0, 1] and stay raw)."""
+NET_IN_KEYS = [NORMALIZED_KEYS["hand"], NORMALIZED_KEYS["object"], OBS_KEYS["gvs"], OBS_KEYS["lvs"], NORMALIZED_KEYS["task"]]
+"""Inputs of actor and critic, in the argument order of ``ObservationEncoder.forward``."""
+
+
+@dataclass
+class ModelConfig:
+    """Network sizes (not published in the paper; these are this project's choices)."""
+
+    hand_widths: tuple[int, ...] = (256, 128)
+    """Hand-state encoder MLP widths (input 186)."""
+    object_widths: tuple[int, ...] = (256, 128)
+    """Object low-dim encoder MLP widths (input 141: gravity, closest-point vectors, normals)."""
+    task_widths: tuple[int, ...] = (128, 128)
+    """Task encoder MLP widths (input 86: contact forces, trigger history, previous action)."""
+    gvs_channels: tuple[int, ...] = (16, 32)
+    """Global voxel CNN channels; the last conv has stride 2."""
+    gvs_features: int = 128
+    """Global voxel encoder output width."""
+    lvs_grid_features: int = 16
+    """Embedding width of each of the 17 local voxel grids."""
+    lvs_features: int = 128
+    """Local voxel encoder output width."""
+    trunk_widths: tuple[int, ...] = (256, 256)
+    """Fusion MLP widths after the concatenated encoder features (policy and value alike)."""
+    activation: str = "elu"
+    """Hidden activation: one of elu, relu, silu, tanh."""
+    init_log_std: float = -0.5
+    """Initial log standard deviation of the pre-tanh Gaussian (state-independent, learned)."""
+    min_std: float = 1e-4
+    """Lower bound of the pre-tanh standard deviation."""
+    obs_clip: float = 5.0
+    """Normalized low-dim observations are clipped to +-obs_clip standard deviations."""
+    el_off: bool = False
+    """EL-off ablation: no hand/object/task encoders (voxel encoders stay)."""
+
+    def __post_init__(self) -> None:
+        if self.activation not in ACTIVATIONS:
+            raise ValueError(f"model.activation must be one of {sorted(ACTIVATIONS)}, got {self.activation!r}")
+        for name in ("hand_widths", "object_widths", "task_widths", "gvs_channels", "trunk_widths"):
+            widths = getattr(self, name)
+            if len(widths) == 0 or any(w <= 0 for w in widths):
+                raise ValueError(f"model.{name} must be a non-empty list of positive ints, got {widths!r}")
+        for name in ("gvs_features", "lvs_grid_features", "lvs_features"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"model.{name} must be positive, got {getattr(self, name)!r}")
+        if self.min_std <= 0 or self.obs_clip <= 0:
+            raise ValueError("model.min_std and model.obs_clip must be positive")
+
+
+class RunningMeanStd(nn.Module):
+    """Running mean and variance of a feature vector (Chan et al. parallel update), float64 buffers."""
+
+    def __init__(self, size: int, eps: float = 1e-8):
+        super().__init__()
+        self.eps = eps
+        self.register_buffer("mean", torch.zeros(size, dtype=torch.float64))
+        self.register_buffer("var", torch.ones(size, dtype=torch.float64))
+        self.register_buffer("count", torch.zeros((), dtype=torch.float64))
+
+    @torch.no_grad()
+    def update(self, x: torch.Tensor) -> None:
+        """Fold a batch (..., size) into the statistics (in place)."""
+        x = x.reshape(-1, self.mean.numel()).to(torch.float64)
+        n = x.shape[0]
+        if n == 0:
+            return
+        batch_mean = x.mean(0)
+        batch_var = x.var(0, unbiased=False)
+        total = self.count + n
+        delta = batch_mean - self.mean
+        m2 = self.var * self.count + batch_var * n + delta.square() * self.count * n / total
+        self.mean.add_(delta * n / total)
+        self.var.copy_(m2 / total)
+        self.count.copy_(total)
+
+    def normalize(self, x: torch.Tensor, clip: float) -> torch.Tensor:
+        std = (self.var + self.eps).sqrt()
+        return ((x - self.mean.to(x.dtype)) / std.to(x.dtype)).clamp(-clip, clip)
+
+
+class ObsNormalizer(TensorDictModuleBase):
+    """Normalizes the low-dim observations: in ``OBS_KEYS`` hand/object/task, out ``NORMALIZED_KEYS``.
+
+    Statistics start at mean 0 / variance 1 and change only through :meth:`update`, which the
+    trainer calls once per rollout; they are buffers, so they travel in ``state_dict()``.
+    """
+
+    def __init__(self, sizes: dict[str, int], clip: float):
+        super().__init__()
+        self.clip = clip
+        self.stats = nn.ModuleDict({name: RunningMeanStd(size) for name, size in sizes.items()})
+        self.in_keys = [OBS_KEYS[name] for name in sizes]
+        self.out_keys = [NORMALIZED_KEYS[name] for name in sizes]
+
+    @torch.no_grad()
+    def update(self, td: TensorDictBase) -> None:
+        """Fold the raw observations of ``td`` (any batch shape) into the running statistics."""
+        for name, rms in self.stats.items():
+            rms.update(td.get(OBS_KEYS[name]))
+
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        for name, rms in self.stats.items():
+            td.set(NORMALIZED_KEYS[name], rms.normalize(td.get(OBS_KEYS[name]), self.clip))
+        return td
+
+
+class _Net(nn.Module):
+    """Encoder + MLP trunk + linear head; ``forward(*NET_IN_KEYS) -> (..., out_features)``."""
+
+    def __init__(self, cfg: ModelConfig, out_features: int):
+        super().__init__()
+        self.encoder = ObservationEncoder(
+            hand_widths=cfg.hand_widths,
+            object_widths=cfg.object_widths,
+            task_widths=cfg.task_widths,
+            gvs_channels=cfg.gvs_channels,
+            gvs_features=cfg.gvs_features,
+            lvs_grid_features=cfg.lvs_grid_features,
+            lvs_features=cfg.lvs_features,
+            activation=cfg.activation,
+            el_off=cfg.el_off,
+        )
+        act = ACTIVATIONS[cfg.activation]
+        self.trunk = MLP(
+            in_features=self.encoder.out_features,
+            out_features=cfg.trunk_widths[-1],
+            num_cells=list(cfg.trunk_widths[:-1]),
+            activation_class=act,
+            activate_last_layer=True,
+        )
+        self.head = nn.Linear(cfg.trunk_widths[-1], out_features)
+
+    def features(self, hand, obj, gvs, lvs, task) -> torch.Tensor:
+        return self.trunk(self.encoder(hand, obj, gvs, lvs, task))
+
+
+class PolicyNet(_Net):
+    """Policy network: normalized obs -> (loc, scale) of the pre-tanh Gaussian over 23 actions."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__(cfg, ACTION_DIM)
+        nn.init.orthogonal_(self.head.weight, 0.01)  # near-zero initial mean action
+        nn.init.zeros_(self.head.bias)
+        self.scale = AddStateIndependentNormalScale(ACTION_DIM, scale_lb=cfg.min_std, init_value=cfg.init_log_std)
+
+    def forward(self, hand, obj, gvs, lvs, task) -> tuple[torch.Tensor, torch.Tensor]:
+        return self.scale(self.head(self.features(hand, obj, gvs, lvs, task)))
+
+
+class ValueNet(_Net):
+    """Value network: normalized obs -> (..., 1) state value (discounted return, reward units)."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__(cfg, 1)
+        nn.init.orthogonal_(self.head.weight, 1.0)
+        nn.init.zeros_(self.head.bias)
+
+    def forward(self, hand, obj, gvs, lvs, task) -> torch.Tensor:
+        return self.head(self.features(hand, obj, gvs, lvs, task))
+
+
+class ForceGripAgent(nn.Module):
+    """Normalizer, actor and critic of one agent.
+
+    Attributes:
+        policy: ``TensorDictSequential(normalizer, actor)``: raw env observation -> action; what
+            evaluation and deployment run. The exploration type (``set_exploration_type``) selects
+            sampling or the deterministic action.
+        normalizer: ``policy[0]``, the :class:`ObsNormalizer` (in: raw low-dim obs; out:
+            ``NORMALIZED_KEYS``).
+        actor: ``policy[1]``, a ``ProbabilisticActor`` (in: ``NET_IN_KEYS``; out: ``"loc"``,
+            ``"scale"``, ``"action"`` (..., 23) in [-1, 1], ``"action_log_prob"`` (...)).
+        critic: ``ValueOperator`` (in: ``NET_IN_KEYS``; out: ``"state_value"`` (..., 1)).
+    """
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        self.cfg = cfg
+        normalizer = ObsNormalizer({"hand": 186, "object": 141, "task": 86}, clip=cfg.obs_clip)
+        actor = ProbabilisticActor(
+            TensorDictModule(PolicyNet(cfg), in_keys=NET_IN_KEYS, out_keys=["loc", "scale"]),
+            in_keys=["loc", "scale"],
+            spec=Composite(action=Bounded(-1.0, 1.0, (ACTION_DIM,))),
+            distribution_class=TanhNormal,
+            distribution_kwargs={"low": -1.0, "high": 1.0, "tanh_loc": False},
+            return_log_prob=True,
+        )
+        self.policy = TensorDictSequential(normalizer, actor)
+        self.critic = ValueOperator(ValueNet(cfg), in_keys=NET_IN_KEYS, out_keys=["state_value"])
+
+    @property
+    def normalizer(self) -> ObsNormalizer:
+        return self.policy[0]
+
+    @property
+    def actor(self) -> ProbabilisticActor:
+        return self.policy[1]
+
+    def value(self, td: TensorDictBase) -> TensorDictBase:
+        """Normalize ``td``'s observation and write its ``"state_value"`` (no grad)."""
+        with torch.no_grad():
+            return self.critic(self.normalizer(td))
+
+
+def make_agent(cfg: ModelConfig | None = None, device: torch.device | str | None = None) -> ForceGripAgent:
+    """Build a :class:`ForceGripAgent` (default sizes when ``cfg`` is None) on ``device``."""
+    return ForceGripAgent(cfg or ModelConfig()).to(device or "cpu")
+
+
+def parameter_counts(agent: ForceGripAgent) -> dict[str, int]:
+    """Trainable parameters per component, e.g. ``{"actor/hand": ..., "critic/trunk": ..., "total": ...}``."""
+    counts: dict[str, int] = {}
+    for role, module in (("actor", agent.actor.module[0].module), ("critic", agent.critic.module)):
+        parts = {name: getattr(module.encoder, name) for name in ("hand", "object", "gvs", "lvs", "task")}
+        parts |= {"trunk": module.trunk, "head": module.head}
+        if role == "actor":
+            parts["log_std"] = module.scale
+        for name, part in parts.items():
+            counts[f"{role}/{name}"] = sum(p.numel() for p in part.parameters())
+        counts[role] = sum(p.numel() for p in module.parameters())
+    counts["total"] = counts["actor"] + counts["critic"]
+    return counts
+
+
+def format_parameter_counts(counts: dict[str, int]) -> str:
+    """A two-column text table of :func:`parameter_counts`."""
+    width = max(map(len, counts))
+    return "\n".join(f"{name:<{width}}  {n:>10,d}" for name, n in counts.items())

@@ -1,0 +1,363 @@
+"""The training recipe's configuration: one typed dataclass per group (env, model, ppo, run).
+
+A recipe file is TOML with one table per group; every key is optional and overrides the default::
+
+    [env]                      # forcegrip_rl.envs.EnvConfig fields, passed through
+    curriculum = "C1"
+    [ppo]
+    lr = 3e-4
+    [run]
+    name = "c1"
+
+Command-line overrides use dotted keys and TOML literals (bare words are strings):
+``--set ppo.lr=3e-4 --set env.curriculum=C3 --set model.trunk_widths=[512,256]``.
+Unknown groups or keys and ill-typed or out-of-range values raise :class:`ConfigError`, naming
+the valid keys. The ``env`` group belongs to the environment package: it is checked against
+``forcegrip_rl.envs.EnvConfig`` when that package is importable, and passed through otherwise.
+
+``ppo.num_envs`` and ``ppo.rollout_steps`` default to 0, meaning "pick for the device":
+:func:`resolve_device_defaults` turns them into few envs and short rollouts on CPU and thousands
+of envs on CUDA.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import json
+import tomllib
+import types
+import typing
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import torch
+
+from forcegrip_rl.models import ModelConfig
+
+__all__ = [
+    "DEVICE_DEFAULTS",
+    "ConfigError",
+    "PPOConfig",
+    "RecipeConfig",
+    "RunConfig",
+    "apply_overrides",
+    "config_from_dict",
+    "config_to_dict",
+    "dump_toml",
+    "env_config_class",
+    "load_config",
+    "resolve_device",
+    "resolve_device_defaults",
+    "validate_env",
+]
+
+
+class ConfigError(ValueError):
+    """A recipe file or override names an unknown key or carries a bad value."""
+
+
+@dataclass
+class PPOConfig:
+    """PPO batch geometry and optimisation (paper's supplement unpublished; defaults follow common
+    PPO practice, ML-Agents where ForceGrip's Unity setup suggests it)."""
+
+    num_envs: int = 0
+    """Parallel environments; 0 = device default (see ``DEVICE_DEFAULTS``)."""
+    rollout_steps: int = 0
+    """Decisions per env per epoch (1 decision = 1/30 s); 0 = device default."""
+    update_epochs: int = 5
+    """Passes over each rollout batch."""
+    num_minibatches: int = 4
+    """Minibatches per pass; minibatch size = num_envs * rollout_steps / num_minibatches."""
+    gamma: float = 0.99
+    """Discount per decision (horizon ~100 decisions = 3.3 s, about one 90-decision episode)."""
+    gae_lambda: float = 0.95
+    """GAE lambda."""
+    clip_epsilon: float = 0.2
+    """PPO ratio clipping threshold."""
+    clip_value: float = 0.0
+    """Value-loss clipping threshold around the rollout's value estimate; 0 = off."""
+    entropy_coeff: float = 0.005
+    """Entropy bonus weight (Monte-Carlo entropy of the TanhNormal)."""
+    critic_coeff: float = 0.5
+    """Value loss weight in the total loss."""
+    loss_critic_type: Literal["l1", "l2", "smooth_l1"] = "l2"
+    """Value loss function."""
+    normalize_advantage: bool = True
+    """Standardize advantages per minibatch."""
+    lr: float = 3e-4
+    """Adam learning rate at epoch 0."""
+    lr_schedule: Literal["constant", "linear", "cosine"] = "linear"
+    """Learning rate over ``run.epochs``: constant, linear decay to 0, or cosine decay to 0."""
+    adam_eps: float = 1e-5
+    """Adam epsilon."""
+    max_grad_norm: float = 1.0
+    """Global gradient-norm clip."""
+
+    def __post_init__(self) -> None:
+        _check(self.num_envs >= 0 and self.rollout_steps >= 0, "ppo.num_envs and ppo.rollout_steps must be >= 0")
+        _check(self.update_epochs >= 1 and self.num_minibatches >= 1, "ppo.update_epochs and ppo.num_minibatches must be >= 1")
+        _check(0.0 < self.gamma <= 1.0 and 0.0 <= self.gae_lambda <= 1.0, "ppo.gamma must be in (0, 1], ppo.gae_lambda in [0, 1]")
+        _check(self.clip_epsilon > 0 and self.clip_value >= 0, "ppo.clip_epsilon must be > 0, ppo.clip_value >= 0")
+        _check(self.entropy_coeff >= 0 and self.critic_coeff >= 0, "ppo.entropy_coeff and ppo.critic_coeff must be >= 0")
+        _check(self.lr > 0 and self.adam_eps > 0 and self.max_grad_norm > 0, "ppo.lr, ppo.adam_eps and ppo.max_grad_norm must be > 0")
+
+
+@dataclass
+class RunConfig:
+    """Bookkeeping: length, seed, device, output, logging."""
+
+    name: str = "c1"
+    """Run name; outputs go to ``<root>/<name>/``."""
+    root: str = "runs"
+    """Directory holding run directories."""
+    epochs: int = 2400
+    """PPO epochs (one rollout + update each); the paper's C1 is 1200 P1 + 400 P2 + ~800 P3."""
+    seed: int = 0
+    """Seed of python, numpy, torch and the env."""
+    device: str = "auto"
+    """Torch device: auto (cuda if available), cpu, cuda or cuda:N; env and networks share it."""
+    checkpoint_every: int = 50
+    """Checkpoint period [epochs]; all envs are also reset at these epochs so that a periodic
+    checkpoint resumes bit-exactly without simulator state (see ``forcegrip_rl.recipes.ppo``)."""
+    wandb: Literal["offline", "online", "disabled"] = "offline"
+    """Weights & Biases mode; files live under ``<run dir>/wandb``."""
+    wandb_project: str = "forcegrip"
+    """Weights & Biases project."""
+    progress: bool = True
+    """Show a tqdm progress bar."""
+
+    def __post_init__(self) -> None:
+        _check(self.epochs >= 1 and self.checkpoint_every >= 1, "run.epochs and run.checkpoint_every must be >= 1")
+        _check(bool(self.name) and "/" not in self.name, f"run.name must be a non-empty name without '/', got {self.name!r}")
+        _check(self.device == "auto" or self.device.split(":")[0] in ("cpu", "cuda"),
+               f"run.device must be auto, cpu, cuda or cuda:N, got {self.device!r}")
+
+
+@dataclass
+class RecipeConfig:
+    """Everything ``train()`` needs. ``env`` holds ``forcegrip_rl.envs.EnvConfig`` keyword arguments."""
+
+    env: dict[str, Any] = field(default_factory=dict)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    run: RunConfig = field(default_factory=RunConfig)
+
+
+GROUPS: dict[str, type] = {"model": ModelConfig, "ppo": PPOConfig, "run": RunConfig}
+DEVICE_DEFAULTS: dict[str, dict[str, int]] = {
+    "cpu": {"num_envs": 8, "rollout_steps": 32},
+    "cuda": {"num_envs": 4096, "rollout_steps": 32},
+}
+"""Values that ``ppo.num_envs = 0`` / ``ppo.rollout_steps = 0`` resolve to, per device type."""
+
+
+def _check(ok: bool, message: str) -> None:
+    if not ok:
+        raise ConfigError(message)
+
+
+def env_config_class() -> type | None:
+    """``forcegrip_rl.envs.EnvConfig`` if the env package is installed, else None."""
+    try:
+        module = importlib.import_module("forcegrip_rl.envs")
+    except ModuleNotFoundError as err:
+        if err.name == "forcegrip_rl.envs":
+            return None
+        raise
+    return getattr(module, "EnvConfig", None)
+
+
+# ---------------------------------------------------------------- typed values
+def _coerce(value: Any, tp: Any, key: str) -> Any:
+    """``value`` checked against (and, for lists -> tuples and ints -> floats, converted to) ``tp``."""
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if tp is Any:
+        return value
+    if origin is Literal:
+        if value not in args:
+            raise ConfigError(f"{key} must be one of {list(args)}, got {value!r}")
+        return value
+    if origin in (typing.Union, types.UnionType):
+        for option in args:
+            try:
+                return _coerce(value, option, key)
+            except ConfigError:
+                pass
+        raise ConfigError(f"{key} must be {tp}, got {value!r}")
+    if tp is type(None):
+        if value is not None:
+            raise ConfigError(f"{key} must be None, got {value!r}")
+        return None
+    if origin in (tuple, list):
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{key} must be a list, got {value!r}")
+        if origin is tuple and len(args) == 2 and args[1] is Ellipsis:
+            items = [_coerce(v, args[0], f"{key}[{i}]") for i, v in enumerate(value)]
+        elif origin is tuple and args:
+            if len(value) != len(args):
+                raise ConfigError(f"{key} must have {len(args)} items, got {value!r}")
+            items = [_coerce(v, t, f"{key}[{i}]") for i, (v, t) in enumerate(zip(value, args))]
+        else:
+            items = [_coerce(v, args[0] if args else Any, f"{key}[{i}]") for i, v in enumerate(value)]
+        return origin(items)
+    if origin is dict or tp is dict:
+        if not isinstance(value, Mapping):
+            raise ConfigError(f"{key} must be a table, got {value!r}")
+        return dict(value)
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{key} must be true or false, got {value!r}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{key} must be an integer, got {value!r}")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{key} must be a number, got {value!r}")
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{key} must be a string, got {value!r}")
+        return value
+    return value  # a type this loader does not know (env-owned): the dataclass checks it
+
+
+def _build(cls: type, values: Mapping[str, Any], group: str) -> Any:
+    """``cls(**values)`` with unknown keys, types and ``__post_init__`` errors as ConfigError."""
+    hints = typing.get_type_hints(cls)
+    valid = [f.name for f in dataclasses.fields(cls)]
+    unknown = sorted(set(values) - set(valid))
+    if unknown:
+        raise ConfigError(f"unknown key(s) {', '.join(f'{group}.{k}' for k in unknown)}; valid {group} keys: {', '.join(valid)}")
+    kwargs = {k: _coerce(v, hints[k], f"{group}.{k}") for k, v in values.items()}
+    try:
+        return cls(**kwargs)
+    except ConfigError:
+        raise
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"bad {group} value: {err}") from err
+
+
+def validate_env(env: Mapping[str, Any]) -> dict[str, Any]:
+    """Check the env group against ``EnvConfig`` (when installed); returns the coerced kwargs."""
+    cls = env_config_class()
+    if cls is None:
+        return dict(env)
+    built = _build(cls, env, "env")
+    return {k: getattr(built, k) for k in env}
+
+
+# ---------------------------------------------------------------- dict <-> config
+def config_from_dict(d: Mapping[str, Any]) -> RecipeConfig:
+    """A :class:`RecipeConfig` from ``{"env": {...}, "model": {...}, "ppo": {...}, "run": {...}}``."""
+    unknown = sorted(set(d) - {"env", *GROUPS})
+    if unknown:
+        raise ConfigError(f"unknown group(s) {', '.join(unknown)}; valid groups: env, {', '.join(GROUPS)}")
+    for group, values in d.items():
+        if not isinstance(values, Mapping):
+            raise ConfigError(f"[{group}] must be a table of keys, got {values!r}")
+    groups = {g: _build(cls, d.get(g, {}), g) for g, cls in GROUPS.items()}
+    return RecipeConfig(env=validate_env(d.get("env", {})), **groups)
+
+
+def config_to_dict(cfg: RecipeConfig) -> dict[str, Any]:
+    """Plain nested dict (tuples as lists) that :func:`config_from_dict` turns back into ``cfg``."""
+
+    def plain(v: Any) -> Any:
+        if isinstance(v, Mapping):
+            return {k: plain(x) for k, x in v.items()}
+        if isinstance(v, (list, tuple)):
+            return [plain(x) for x in v]
+        return v
+
+    return plain(dataclasses.asdict(cfg))
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise ConfigError(f"cannot write {v!r} to TOML")
+
+
+def dump_toml(cfg: RecipeConfig) -> str:
+    """``cfg`` as a complete recipe file (``load_config`` of it gives ``cfg`` back)."""
+    lines = []
+    for group, values in config_to_dict(cfg).items():
+        lines.append(f"[{group}]")
+        lines += [f"{k} = {_toml_value(v)}" for k, v in values.items()]
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _parse_literal(text: str) -> Any:
+    """A TOML literal (``3e-4``, ``true``, ``[1, 2]``, ``"C1"``); anything else is the bare string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def apply_overrides(cfg: RecipeConfig, overrides: Sequence[str]) -> RecipeConfig:
+    """``cfg`` with ``group.key=value`` overrides applied (values are TOML literals)."""
+    d = config_to_dict(cfg)
+    for item in overrides:
+        key, sep, text = item.partition("=")
+        group, dot, name = key.strip().partition(".")
+        if not sep or not dot or not name:
+            raise ConfigError(f"override {item!r} must look like group.key=value, e.g. ppo.lr=3e-4")
+        if group not in d:
+            raise ConfigError(f"unknown group {group!r} in override {item!r}; valid groups: {', '.join(d)}")
+        d[group][name] = _parse_literal(text.strip())
+    return config_from_dict(d)
+
+
+def load_config(path: str | Path | None = None, overrides: Sequence[str] = ()) -> RecipeConfig:
+    """Defaults, then the TOML recipe at ``path`` (if any), then ``overrides``."""
+    d: dict[str, Any] = {}
+    if path is not None:
+        path = Path(path)
+        if not path.is_file():
+            raise ConfigError(f"recipe file {path} does not exist")
+        try:
+            d = tomllib.loads(path.read_text(encoding="utf-8"))
+        except tomllib.TOMLDecodeError as err:
+            raise ConfigError(f"recipe file {path} is not valid TOML: {err}") from err
+    return apply_overrides(config_from_dict(d), overrides)
+
+
+# ---------------------------------------------------------------- device defaults
+def resolve_device(name: str) -> torch.device:
+    """``run.device`` as a torch device (``auto`` = cuda when available)."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    device = torch.device(name)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ConfigError(f"run.device={name!r} but CUDA is not available")
+    return device
+
+
+def resolve_device_defaults(cfg: RecipeConfig, device: torch.device) -> RecipeConfig:
+    """``cfg`` with ``ppo.num_envs``/``ppo.rollout_steps`` = 0 replaced by ``DEVICE_DEFAULTS``."""
+    defaults = DEVICE_DEFAULTS["cuda" if device.type == "cuda" else "cpu"]
+    ppo = dataclasses.replace(
+        cfg.ppo,
+        num_envs=cfg.ppo.num_envs or defaults["num_envs"],
+        rollout_steps=cfg.ppo.rollout_steps or defaults["rollout_steps"],
+    )
+    batch = ppo.num_envs * ppo.rollout_steps
+    if batch % ppo.num_minibatches:
+        raise ConfigError(
+            f"ppo.num_envs * ppo.rollout_steps = {batch} is not divisible by ppo.num_minibatches = {ppo.num_minibatches}"
+        )
+    return dataclasses.replace(cfg, ppo=ppo)

@@ -1,0 +1,21 @@
+"""ForceGrip's env transforms: trigger, wrist motion, geometry sensors, rewards, flat observation."""
+
+from forcegrip_rl.transforms.observations import FLAT_LAYOUT, FlatObservation
+from forcegrip_rl.transforms.rewards import ForceReward, ProximityReward, force_reward, proximity_reward
+from forcegrip_rl.transforms.sensing import SurfaceSensors, VoxelSensors
+from forcegrip_rl.transforms.trigger import TriggerHistory, TriggerSignal
+from forcegrip_rl.transforms.wrist import WristMotion
+
+__all__ = [
+    "FLAT_LAYOUT",
+    "FlatObservation",
+    "ForceReward",
+    "ProximityReward",
+    "SurfaceSensors",
+    "TriggerHistory",
+    "TriggerSignal",
+    "VoxelSensors",
+    "WristMotion",
+    "force_reward",
+    "proximity_reward",
+]

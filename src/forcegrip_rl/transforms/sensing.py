@@ -1,0 +1,80 @@
+"""Geometry observations of the object: voxel grids and closest-point vectors (Warp kernels)."""
+
+from __future__ import annotations
+
+import torch
+from torchrl.data import Bounded, Composite, Unbounded
+from torchrl.envs import Transform
+
+from forcegrip_rl.sensors import ClosestPointSensor, VoxelSensor
+
+__all__ = ["SurfaceSensors", "VoxelSensors"]
+
+
+class _SimSensor(Transform):
+    """Shared plumbing: sensors run on the simulator's current body poses after reset and step."""
+
+    def _sim_inputs(self):
+        env = self.parent.base_env
+        return env.body_q_view(), env.object_geometry()
+
+    def _call(self, next_tensordict):
+        return self._write(next_tensordict)
+
+    def _reset(self, tensordict, tensordict_reset):
+        return self._write(tensordict_reset)
+
+
+class VoxelSensors(_SimSensor):
+    """Writes ("obs", "gvs") (N, 9, 5, 10) and ("obs", "lvs") (N, 2160): occupancy clamp(1 - d/r, 0, 1)
+    of the global voxel sensor on the wrist (2 cm cells) and of the 17 local sensors on palm and
+    phalanges (0.5 cm cells), in the spec's flattening order."""
+
+    def __init__(self, spec, num_envs: int, device):
+        super().__init__(in_keys=[], out_keys=[("obs", "gvs"), ("obs", "lvs")])
+        self.gvs_shape = tuple(spec.gvs_shape)
+        self.gvs = VoxelSensor.gvs(spec, num_envs, device)
+        self.lvs = VoxelSensor.lvs(spec, num_envs, device)
+
+    def _write(self, td):
+        body_q, objects = self._sim_inputs()
+        n = td.batch_size[0]
+        td.set(("obs", "gvs"), self.gvs(body_q, objects).clone().view(n, *self.gvs_shape))
+        td.set(("obs", "lvs"), self.lvs(body_q, objects).clone())
+        return td
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        n, dev = observation_spec.shape, observation_spec.device
+        observation_spec[("obs", "gvs")] = Bounded(0.0, 1.0, shape=(*n, *self.gvs_shape), dtype=torch.float32, device=dev)
+        observation_spec[("obs", "lvs")] = Bounded(
+            0.0, 1.0, shape=(*n, self.lvs.occupancy.shape[1]), dtype=torch.float32, device=dev
+        )
+        return observation_spec
+
+
+class SurfaceSensors(_SimSensor):
+    """Writes "closest" (N, 69): closest point on the object minus each of the 23 sense points
+    (wrist, 17 joints, 5 tips), wrist frame [m] (0 inside the object); "normals" (N, 69): outward
+    surface normal there (wrist frame); "closest_dist" (N, 23) [m]."""
+
+    def __init__(self, spec, num_envs: int, device):
+        super().__init__(in_keys=[], out_keys=["closest", "normals", "closest_dist"])
+        self.sensor = ClosestPointSensor.sense_points(spec, num_envs, device)
+        self.num_points = len(spec.sense_body)
+
+    def _write(self, td):
+        body_q, objects = self._sim_inputs()
+        vec, normal, dist = self.sensor(body_q, objects)
+        n = td.batch_size[0]
+        td.set("closest", vec.reshape(n, -1).clone())
+        td.set("normals", normal.reshape(n, -1).clone())
+        td.set("closest_dist", dist.clone())
+        return td
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        n, dev = observation_spec.shape, observation_spec.device
+        p = self.num_points
+        observation_spec["closest"] = Unbounded(shape=(*n, 3 * p), dtype=torch.float32, device=dev)
+        observation_spec["normals"] = Bounded(-1.0, 1.0, shape=(*n, 3 * p), dtype=torch.float32, device=dev)
+        observation_spec["closest_dist"] = Unbounded(shape=(*n, p), dtype=torch.float32, device=dev)
+        return observation_spec

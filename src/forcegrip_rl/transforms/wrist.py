@@ -1,0 +1,75 @@
+"""Wrist motion: random linear and angular accelerations of the kinematic wrist (world frame)."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torchrl.envs import Transform
+
+from forcegrip_rl.sim.rotations import quat_from_rotvec, quat_mul
+from forcegrip_rl.transforms.trigger import _reset_mask
+
+__all__ = ["WristMotion"]
+
+
+class WristMotion(Transform):
+    """Before each decision, writes the wrist's pose/velocity for each physics step into the
+    simulator (``sim.wrist_traj``). When ``enabled`` and the object is no longer held (the 0.5 s
+    stabilisation is over), every physics step draws a random linear acceleration (uniform direction,
+    magnitude U(0, max_lin_acc) [m/s^2]) and angular acceleration (U(0, max_ang_acc_deg) [deg/s^2])
+    and integrates them (semi-implicit Euler); otherwise the wrist holds still. Velocities restart
+    at zero each episode. The random initial wrist rotation is drawn by the simulator at reset.
+    """
+
+    def __init__(self, enabled: bool = False, max_lin_acc: float = 2.0, max_ang_acc_deg: float = 360.0):
+        if max_lin_acc < 0.0 or max_ang_acc_deg < 0.0:
+            raise ValueError("WristMotion accelerations must be >= 0")
+        super().__init__(in_keys=[], out_keys=[])
+        self.enabled = enabled
+        self.max_lin_acc = float(max_lin_acc)
+        self.max_ang_acc = math.radians(max_ang_acc_deg)
+        self._v = None
+        self._w = None
+
+    @property
+    def _sim(self):
+        return self.parent.base_env.sim
+
+    def _random_vectors(self, shape, magnitude, gen, device):
+        d = torch.randn(*shape, 3, generator=gen, device=device)
+        d = d / d.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+        return d * (magnitude * torch.rand(*shape, 1, generator=gen, device=device))
+
+    def _reset(self, tensordict, tensordict_reset):
+        n, dev = tensordict_reset.batch_size[0], tensordict_reset.device
+        mask = _reset_mask(tensordict, tensordict_reset)[:, None]
+        if self._v is None or self._v.shape[0] != n:
+            self._v = torch.zeros(n, 3, device=dev)
+            self._w = torch.zeros(n, 3, device=dev)
+        self._v = self._v.masked_fill(mask, 0.0)
+        self._w = self._w.masked_fill(mask, 0.0)
+        return tensordict_reset
+
+    def _inv_call(self, tensordict):
+        if not self.enabled:
+            return tensordict
+        sim = self._sim
+        n, S, dt = sim.num_worlds, sim.cfg.substeps, sim.cfg.physics_dt
+        gen, dev = self.parent.base_env.generator, sim.torch_device
+        moving = (~sim.held)[:, None]
+        lin = self._random_vectors((n, S), self.max_lin_acc, gen, dev)
+        ang = self._random_vectors((n, S), self.max_ang_acc, gen, dev)
+        p, q = sim.wrist_pos_w.clone(), sim.wrist_quat_w.clone()
+        traj = sim.wrist_traj
+        for s in range(S):  # S = 4 physics steps, batched over worlds
+            self._v = torch.where(moving, self._v + lin[:, s] * dt, self._v)
+            self._w = torch.where(moving, self._w + ang[:, s] * dt, self._w)
+            p = p + self._v * dt
+            q = quat_mul(quat_from_rotvec(self._w * dt), q)
+            q = q / q.norm(dim=-1, keepdim=True)
+            traj["pos"][:, s] = p
+            traj["quat"][:, s] = q
+            traj["lin_vel"][:, s] = self._v
+            traj["ang_vel"][:, s] = self._w
+        return tensordict
