@@ -79,7 +79,8 @@ def sense(obj_type, size, obj_pose, local_points, wrist_q, rng, mesh_id=0):
     wrist = np.concatenate([rng.uniform(-0.5, 0.5, (n, 1, 3)), wrist_q[:, None]], axis=2)
     body_q = np.concatenate([wrist, np.concatenate([body_pos, body_rot], axis=2)], axis=1)
     sensor = ClosestPointSensor(np.arange(1, p + 1), offsets, n, DEVICE)
-    vec, normal, dist = sensor(torch.tensor(body_q, dtype=torch.float32), objects(obj_type, size, obj_pose, mesh_id))
+    obj = objects(obj_type, size, obj_pose, mesh_id)
+    vec, normal, dist = sensor(torch.tensor(body_q, dtype=torch.float32), obj)
 
     def to_wrist(v):
         return quat_rotate(quat_conj(wrist_q)[:, None], quat_rotate(obj_pose[:, None, 3:], v))
@@ -123,7 +124,8 @@ def surface(obj_type, size, p):
     outs = [wp.zeros(n, dtype=wp.vec3, device=DEVICE), wp.zeros(n, dtype=wp.vec3, device=DEVICE)]
     outs.append(wp.zeros(n, dtype=float, device=DEVICE))
     pts = wp.array(np.asarray(p, np.float32), dtype=wp.vec3, device=DEVICE)
-    wp.launch(_surface_kernel, dim=n, inputs=[pts, obj_type, wp.vec3(*size)], outputs=outs, device=DEVICE)
+    inputs = [pts, obj_type, wp.vec3(*size)]
+    wp.launch(_surface_kernel, dim=n, inputs=inputs, outputs=outs, device=DEVICE)
     return [o.numpy() for o in outs]
 
 
@@ -133,7 +135,8 @@ def test_wrist_rotation_is_applied_to_vectors_and_normals():
     rng = np.random.default_rng(1)
     pose = np.array([[0, 0, 0, 0, 0, 0, 1.0]])
     wrist_q = axis_angle_quat([0, 0, 1], np.pi / 2)[None]
-    vec, normal, dist, _ = sense(OBJ_BOX, (0.05, 0.03, 0.02), pose, np.array([[[0.08, 0.01, 0.0]]]), wrist_q, rng)
+    point = np.array([[[0.08, 0.01, 0.0]]])
+    vec, normal, dist, _ = sense(OBJ_BOX, (0.05, 0.03, 0.02), pose, point, wrist_q, rng)
     np.testing.assert_allclose(vec[0, 0], [0.0, 0.03, 0.0], atol=1e-6)  # world (-0.03, 0, 0)
     np.testing.assert_allclose(normal[0, 0], [0.0, -1.0, 0.0], atol=1e-6)  # world (1, 0, 0)
     np.testing.assert_allclose(dist[0, 0], 0.03, atol=1e-6)
@@ -185,6 +188,28 @@ def test_cylinder_side_cap_rim_inside():
     check_closest(OBJ_CYLINDER, CYL_SIZE, *_cases(CYL_CASES))
 
 
+def test_cylinder_random_points_closed_form():
+    rng = np.random.default_rng(7)
+    radius, half_h = CYL_SIZE[0], CYL_SIZE[2]
+    p = np.concatenate([rng.uniform(-0.2, 0.2, (30, 3)), rng.uniform(-1, 1, (30, 3)) * CYL_SIZE])
+    rho = np.hypot(p[:, 0], p[:, 1])
+    side_gap, cap_gap = radius - rho, half_h - np.abs(p[:, 2])
+    inside = (side_gap >= 0) & (cap_gap >= 0)
+    keep = ~inside | (np.abs(side_gap - cap_gap) > 1e-3)  # no inside point near a side/cap tie
+    p, rho, side_gap, cap_gap, inside = (a[keep] for a in (p, rho, side_gap, cap_gap, inside))
+    assert inside.sum() >= 10 and (~inside).sum() >= 20
+    u = np.stack([p[:, 0] / rho, p[:, 1] / rho, 0 * rho], axis=1)
+    dz = p[:, 2] - np.clip(p[:, 2], -half_h, half_h)
+    off = u * np.maximum(rho - radius, 0)[:, None] + np.stack([0 * rho, 0 * rho, dz], axis=1)
+    dist = np.linalg.norm(off, axis=1)
+    cap_n = np.stack([0 * rho, 0 * rho, np.sign(p[:, 2])], axis=1)
+    n_inside = np.where((side_gap <= cap_gap)[:, None], u, cap_n)
+    normal = np.where(inside[:, None], n_inside, off / np.maximum(dist, 1e-12)[:, None])
+    check_closest(OBJ_CYLINDER, CYL_SIZE, p, -off, normal, dist, seed=8)
+    _, _, sdf = surface(OBJ_CYLINDER, CYL_SIZE, p)
+    np.testing.assert_allclose(sdf, np.where(inside, -np.minimum(side_gap, cap_gap), dist), atol=1e-6)
+
+
 def test_cylinder_surface_inside():
     point, normal, sdf = surface(OBJ_CYLINDER, CYL_SIZE, [(0.0, 0.035, 0.0), (0.01, 0.0, -0.055)])
     np.testing.assert_allclose(point, [(0.0, 0.04, 0.0), (0.01, 0.0, -0.06)], atol=1e-6)
@@ -218,7 +243,8 @@ def ellipsoid_reference(a, p):
     P = np.polynomial.Polynomial
     lin = [P([a2[i], 1.0]) for i in range(3)]
     prod = lin[0] ** 2 * lin[1] ** 2 * lin[2] ** 2
-    poly = sum(a2[i] * y2[i] * np.prod([lin[j] ** 2 for j in range(3) if j != i]) for i in range(3)) - prod
+    others = [np.prod([lin[j] ** 2 for j in range(3) if j != i]) for i in range(3)]
+    poly = sum(a2[i] * y2[i] * others[i] for i in range(3)) - prod
     roots = poly.roots()
     t = roots[np.abs(roots.imag) < 1e-9 * (1 + np.abs(roots.real))].real.max()
     for _ in range(8):  # F(t) = sum a2 y2 / (a2 + t)^2 - 1
@@ -238,8 +264,9 @@ def test_ellipsoid_against_polynomial_reference(axes):
     x = np.array([ellipsoid_reference(axes, q) for q in p])
     # the reference is the global minimum: no point of a dense surface sampling is closer
     u, v = np.meshgrid(np.linspace(0, 2 * np.pi, 400), np.linspace(0, np.pi, 200))
-    samples = axes * np.stack([np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v)], -1).reshape(-1, 1, 3)
-    assert np.all(np.linalg.norm(p - x, axis=1) <= np.linalg.norm(samples - p, axis=2).min(axis=0) + 1e-9)
+    sphere = np.stack([np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v)], -1).reshape(-1, 1, 3)
+    sampled = np.linalg.norm(axes * sphere - p, axis=2).min(axis=0)
+    assert np.all(np.linalg.norm(p - x, axis=1) <= sampled + 1e-9)
     n = x / axes**2
     n /= np.linalg.norm(n, axis=1, keepdims=True)
     d = np.linalg.norm(x - p, axis=1)
@@ -260,12 +287,16 @@ def test_ellipsoid_points_on_symmetry_planes():
     x0 = 0.1**2 * y0 / (0.1**2 - 0.03**2)
     x2 = 0.03 * np.sqrt(1 - (x0 / 0.1) ** 2)
     pole = np.stack([x0, 0 * x0, x2], axis=1)
-    p = np.concatenate([np.stack([y0, 0 * y0, 0 * y0], 1), [(0, 0, 0.01), (0.095, 0, 0), (0.2, 0, 0), (0, -0.1, 0)]])
+    others = [(0, 0, 0.01), (0.095, 0, 0), (0.2, 0, 0), (0, -0.1, 0)]  # -> vertex of their axis
+    p = np.concatenate([np.stack([y0, 0 * y0, 0 * y0], 1), others])
     point, normal, sdf = surface(OBJ_ELLIPSOID, axes, p)
-    np.testing.assert_allclose(point, np.concatenate([pole, [(0, 0, 0.03), (0.1, 0, 0), (0.1, 0, 0), (0, -0.06, 0)]]), atol=1e-6)
-    np.testing.assert_allclose(sdf, np.concatenate([-np.hypot(x0 - y0, x2), [-0.02, -0.005, 0.1, 0.04]]), atol=1e-6)
+    vertex = [(0, 0, 0.03), (0.1, 0, 0), (0.1, 0, 0), (0, -0.06, 0)]
+    np.testing.assert_allclose(point, np.concatenate([pole, vertex]), atol=1e-6)
+    sdf_vertex = [-0.02, -0.005, 0.1, 0.04]
+    np.testing.assert_allclose(sdf, np.concatenate([-np.hypot(x0 - y0, x2), sdf_vertex]), atol=1e-6)
     n = pole / np.array(axes) ** 2
-    n = np.concatenate([n / np.linalg.norm(n, axis=1, keepdims=True), [(0, 0, 1), (1, 0, 0), (1, 0, 0), (0, -1, 0)]])
+    n_vertex = [(0, 0, 1), (1, 0, 0), (1, 0, 0), (0, -1, 0)]
+    n = np.concatenate([n / np.linalg.norm(n, axis=1, keepdims=True), n_vertex])
     np.testing.assert_allclose(normal, n, atol=1e-5)
 
 
@@ -297,7 +328,8 @@ def test_mesh_beyond_max_dist_reads_as_not_found():
         points=wp.array(tm.vertices.astype(np.float32), dtype=wp.vec3, device=DEVICE),
         indices=wp.array(tm.faces.astype(np.int32).ravel(), dtype=wp.int32, device=DEVICE),
     )
-    body_q = wp.array(np.array([[[0, 0, 0, 0, 0, 0, 1.0]]], np.float32), dtype=wp.transform, device=DEVICE)
+    identity = np.array([[[0, 0, 0, 0, 0, 0, 1.0]]], np.float32)
+    body_q = wp.array(identity, dtype=wp.transform, device=DEVICE)  # (1, 1) Warp input
     obj = objects(OBJ_MESH, 0, np.array([[0.0, 0, 0.35, 0, 0, 0, 1]]), mesh.id)
     vec, normal, dist = ClosestPointSensor([0], [[0, 0, 0]], 1, DEVICE, max_dist=0.2)(body_q, obj)
     occ = VoxelSensor(0, [[0, 0, 0]], 0.1, 1, DEVICE, max_dist=0.2)(body_q, obj)
@@ -336,7 +368,7 @@ def test_voxel_values_on_hand_computed_cells():
 def _zero_pose_body_q(spec, wrist_pose):
     """(N, 18, 7) world body poses of the hand at its zero pose under wrist poses (N, 7)."""
     n = len(wrist_pose)
-    pos = wrist_pose[:, None, :3] + quat_rotate(wrist_pose[:, None, 3:], spec.zero_body_pos_in_wrist[None])
+    pos = wrist_pose[:, None, :3] + quat_rotate(wrist_pose[:, None, 3:], spec.zero_body_pos_in_wrist)
     w, v = wrist_pose[:, None, 3:], spec.zero_body_rot_in_wrist[None]
     rot = np.concatenate(  # quaternion product w * v, xyzw
         [w[..., 3:] * v[..., :3] + v[..., 3:] * w[..., :3] + np.cross(w[..., :3], v[..., :3]),
@@ -356,7 +388,7 @@ def test_gvs_and_lvs_on_the_real_tables_against_a_sphere():
     centre = wrist[:, :3] + quat_rotate(wrist[:, 3:], centre_in_wrist)
     obj = objects(OBJ_ELLIPSOID, radius, np.concatenate([centre, random_quat(rng, (n,))], axis=1))
     bq = wp.array(body_q.astype(np.float32), dtype=wp.transform, device=DEVICE)  # (N, 18) Warp input
-    for sensor, body, cells, rng_r in (
+    for sensor, body, cells, cell_r in (
         (VoxelSensor.gvs(spec, n, DEVICE), np.zeros(450, int), spec.gvs_cells, spec.gvs_range),
         (VoxelSensor.lvs(spec, n, DEVICE), spec.lvs_cell_body, spec.lvs_cells, spec.lvs_cell_range),
     ):
@@ -364,18 +396,21 @@ def test_gvs_and_lvs_on_the_real_tables_against_a_sphere():
         assert occ.shape == (n, len(cells)) and occ.dtype == torch.float32
         c_world = body_q[:, body, :3] + quat_rotate(body_q[:, body, 3:], cells[None])
         d = np.maximum(np.linalg.norm(c_world - centre[:, None], axis=2) - radius, 0.0)
-        expected = np.clip(1 - d / rng_r, 0, 1)
+        expected = np.clip(1 - d / cell_r, 0, 1)
         np.testing.assert_allclose(occ.numpy(), expected, atol=1e-4)
-        assert (expected == 1).any() and ((expected > 0) & (expected < 1)).any() and (expected == 0).any()
+        partial = (expected > 0) & (expected < 1)
+        assert (expected == 1).any() and partial.any() and (expected == 0).any()
 
 
 def test_outputs_are_preallocated_and_updated_in_place():
     spec = load_hand_spec()
     n = 3
     sensor = ClosestPointSensor.sense_points(spec, n, DEVICE)
-    body_q = torch.tensor(_zero_pose_body_q(spec, np.tile([0, 0, 0, 0, 0, 0, 1.0], (n, 1))), dtype=torch.float32)
+    wrist = np.tile([0, 0, 0, 0, 0, 0, 1.0], (n, 1))
+    body_q = torch.tensor(_zero_pose_body_q(spec, wrist), dtype=torch.float32)
     pose = torch.tensor([[-0.08, -0.04, 0.01, 0, 0, 0, 1.0]] * n)
-    obj = ObjectGeometry.from_torch(torch.full((n,), OBJ_BOX, dtype=torch.int32), torch.full((n, 3), 0.03), pose)
+    box = torch.full((n,), OBJ_BOX, dtype=torch.int32)
+    obj = ObjectGeometry.from_torch(box, torch.full((n, 3), 0.03), pose)
     vec, normal, dist = sensor(body_q, obj)
     assert vec.shape == (n, 23, 3) and normal.shape == (n, 23, 3) and dist.shape == (n, 23)
     first = dist.clone()

@@ -9,8 +9,9 @@ are then complete episodes.
 - ESR (episode success ratio): fraction of finished episodes that reached the time limit without
   early termination (the paper does not define it; this is the spec's reading).
 - PR / FR: mean proximity / force reward per decision over all decisions of the finished episodes.
-- ``max_episodes`` keeps only the first k finished episodes of every env: a fixed count per env
-  does not over-sample short (failed) episodes the way "stop after K episodes in total" would.
+- ``max_episodes`` keeps only the first k finished episodes of every env (an int, or an (N, 1)
+  tensor of per-env counts): a fixed count per env does not over-sample short (failed) episodes
+  the way "stop after K episodes in total" would.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import math
 import torch
 
 __all__ = [
+    "PAPER_CAN_SQUEEZE_R",
     "PAPER_TABLE2",
     "can_squeeze_points",
     "episode_index",
@@ -73,7 +75,7 @@ def step_in_episode(done: torch.Tensor) -> torch.Tensor:
     return t - start_next.cummax(1).values
 
 
-def finished_mask(done: torch.Tensor, max_episodes: int | None = None) -> torch.Tensor:
+def finished_mask(done: torch.Tensor, max_episodes: int | torch.Tensor | None = None) -> torch.Tensor:
     """(N, T) bool: decisions that belong to an episode finishing inside the window
     (and, with ``max_episodes``, to one of the first ``max_episodes`` of its env)."""
     d = _nt(done)
@@ -84,7 +86,7 @@ def finished_mask(done: torch.Tensor, max_episodes: int | None = None) -> torch.
     return keep
 
 
-def episode_success_ratio(done: torch.Tensor, terminated: torch.Tensor, max_episodes: int | None = None) -> float:
+def episode_success_ratio(done: torch.Tensor, terminated: torch.Tensor, max_episodes: int | torch.Tensor | None = None) -> float:
     """ESR in [0, 1]: finished episodes that ended by time limit / finished episodes (NaN if none)."""
     d, term = _nt(done).bool(), _nt(terminated).bool()
     ends = d & finished_mask(d, max_episodes)
@@ -92,7 +94,7 @@ def episode_success_ratio(done: torch.Tensor, terminated: torch.Tensor, max_epis
     return float((ends & ~term).sum()) / n if n else math.nan
 
 
-def mean_over_finished(values: torch.Tensor, done: torch.Tensor, max_episodes: int | None = None) -> float:
+def mean_over_finished(values: torch.Tensor, done: torch.Tensor, max_episodes: int | torch.Tensor | None = None) -> float:
     """Mean of ``values`` over every decision of the finished episodes (NaN if none)."""
     mask = finished_mask(done, max_episodes)
     n = int(mask.sum())
@@ -104,7 +106,7 @@ def table2_metrics(
     proximity_reward: torch.Tensor,
     done: torch.Tensor,
     terminated: torch.Tensor,
-    max_episodes: int | None = None,
+    max_episodes: int | torch.Tensor | None = None,
 ) -> dict[str, float]:
     """Table 2's ESR, PR and FR plus the episode and decision counts they were computed on."""
     mask = finished_mask(done, max_episodes)
@@ -132,7 +134,7 @@ def can_squeeze_points(
     grip_kgf: torch.Tensor,
     done: torch.Tensor,
     settle_steps: int = 30,
-    max_episodes: int | None = None,
+    max_episodes: int | torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Reduce a can-squeeze rollout to one (trigger, grip force) point per finished episode.
 

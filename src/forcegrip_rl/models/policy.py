@@ -103,9 +103,13 @@ class ModelConfig:
 
 
 class RunningMeanStd(nn.Module):
-    """Running mean and variance of a feature vector (Chan et al. parallel update), float64 buffers."""
+    """Running mean and variance of a feature vector (Chan et al. parallel update), float64 buffers.
 
-    def __init__(self, size: int, eps: float = 1e-8):
+    ``eps`` is added to the variance before the square root: features that have not varied yet get
+    std = 1e-3 (raw units) instead of a division by zero.
+    """
+
+    def __init__(self, size: int, eps: float = 1e-6):
         super().__init__()
         self.eps = eps
         self.register_buffer("mean", torch.zeros(size, dtype=torch.float64))

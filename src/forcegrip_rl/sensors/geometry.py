@@ -39,11 +39,12 @@ OBJ_CYLINDER = wp.constant(2)
 OBJ_MESH = wp.constant(3)
 
 ELLIPSOID_MAX_ITERS = wp.constant(100)
-"""Cap on the safeguarded-Newton iterations (float64); ELLIPSOID_REL_TOL normally ends them in < 10."""
+"""Cap on the safeguarded-Newton iterations (float64); 6-10 are typical, about 35 the most seen."""
 
 ELLIPSOID_REL_TOL = wp.constant(wp.float64(1.0e-12))
 """The iteration stops when its step on s is below this fraction of s + 1 (<= every s + r_i), so the
-nearest point's coordinates carry a relative error of about this size."""
+nearest point's coordinates carry a relative error of about this size (or when the step is down
+at float64 rounding of s, for roots just above s = -1)."""
 
 MESH_NORMAL_EPS = wp.constant(1.0e-5)
 """Below this distance [m] outside a mesh, the face normal replaces the (noisy) direction p - q."""
@@ -57,14 +58,14 @@ class SurfacePoint:
         point: nearest point on the surface [m] (also for query points inside the object).
         normal: outward unit normal there (see the module docstring at edges and corners).
         sdf: signed distance [m]: > 0 outside, < 0 inside, 0 on the surface.
-        found: False only for a mesh with no face within the query's ``max_dist``; then ``point``
-            is the query point, ``normal`` is zero and ``sdf`` is ``max_dist``.
+
+    A mesh with no face within the query's ``max_dist`` gives ``point`` = the query point,
+    ``normal`` = 0 and ``sdf`` = ``max_dist``.
     """
 
     point: wp.vec3
     normal: wp.vec3
     sdf: float
-    found: wp.bool
 
 
 @wp.func
@@ -73,7 +74,6 @@ def _surface_point(point: wp.vec3, normal: wp.vec3, sdf: float):
     s.point = point
     s.normal = normal
     s.sdf = sdf
-    s.found = True
     return s
 
 
@@ -111,11 +111,12 @@ def cylinder_surface(p: wp.vec3, radius: float, half_height: float):
     u = wp.vec3(1.0, 0.0, 0.0)  # radial direction; any is right on the axis
     if rho > 0.0:
         u = wp.vec3(p[0] / rho, p[1] / rho, 0.0)
-    z = wp.clamp(p[2], -half_height, half_height)
-    q = u * wp.min(rho, radius) + wp.vec3(0.0, 0.0, z)
-    d = wp.length(p - q)
-    if d > 0.0:
-        return _surface_point(q, (p - q) / d, d)
+    if rho > radius or wp.abs(p[2]) > half_height:
+        # offset from the nearest point, built from the excesses so that it is exactly nonzero
+        dz = p[2] - wp.clamp(p[2], -half_height, half_height)
+        off = u * wp.max(rho - radius, 0.0) + wp.vec3(0.0, 0.0, dz)
+        d = wp.length(off)
+        return _surface_point(p - off, off / d, d)
     side_gap = radius - rho
     cap_gap = half_height - wp.abs(p[2])
     if side_gap <= cap_gap:
@@ -147,9 +148,9 @@ def _ellipsoid_root(s_lo: wp.float64, s_hi: wp.float64, r: wp.vec3d, z: wp.vec3d
     step_old = step
     g, dg = _ellipsoid_g(s, r, z)
     for _ in range(ELLIPSOID_MAX_ITERS):
-        if ((s - s_hi) * dg - g) * ((s - s_lo) * dg - g) > wp.float64(0.0) or wp.abs(
-            wp.float64(2.0) * g
-        ) > wp.abs(step_old * dg):
+        leaves_bracket = ((s - s_hi) * dg - g) * ((s - s_lo) * dg - g) > wp.float64(0.0)
+        too_slow = wp.abs(wp.float64(2.0) * g) > wp.abs(step_old * dg)
+        if leaves_bracket or too_slow:
             step_old = step
             step = half * (s_hi - s_lo)
             s = s_lo + step
@@ -157,7 +158,8 @@ def _ellipsoid_root(s_lo: wp.float64, s_hi: wp.float64, r: wp.vec3d, z: wp.vec3d
             step_old = step
             step = g / dg
             s = s - step
-        if wp.abs(step) <= ELLIPSOID_REL_TOL * (s_lo + wp.float64(1.0)):
+        # converged: the step is tiny next to s + 1, or down at float64 rounding of s itself
+        if wp.abs(step) <= ELLIPSOID_REL_TOL * (s_lo + wp.float64(1.0)) + wp.float64(1.0e-15) * wp.abs(s):
             break
         g, dg = _ellipsoid_g(s, r, z)
         if g > wp.float64(0.0):
@@ -174,9 +176,8 @@ def ellipsoid_surface(p: wp.vec3, axes: wp.vec3):
     Eberly, "Distance from a point to an ellipse, an ellipsoid, or a hyperellipsoid" (2013): the
     nearest point is x_i = r_i y_i / (s + r_i) (y = |p| per axis, r_i = (a_i / a_min)^2,
     z_i = y_i / a_i), s the root of G(s), bracketed as in Eberly and found by safeguarded Newton
-    in float64. When y is zero on the smallest
-    axis and the point lies deep enough inside, the root sits at s = -1 and x leaves the y = 0
-    plane along that axis. No sorting of the axes is needed.
+    in float64. When y is zero on the smallest axis and the point lies deep enough inside, the
+    root sits at s = -1 and x leaves the y = 0 plane along that axis. No sorting of the axes.
     """
     a = wp.vec3d(wp.float64(axes[0]), wp.float64(axes[1]), wp.float64(axes[2]))
     y = wp.vec3d(wp.float64(wp.abs(p[0])), wp.float64(wp.abs(p[1])), wp.float64(wp.abs(p[2])))
@@ -238,7 +239,6 @@ def mesh_surface(p: wp.vec3, mesh_id: wp.uint64, max_dist: float):
         s = SurfacePoint()
         s.point = p
         s.sdf = max_dist
-        s.found = False
         return s
     q = wp.mesh_eval_position(mesh_id, res.face, res.u, res.v)
     d = wp.length(p - q)

@@ -46,7 +46,8 @@ def _query_in_object(
     offset: wp.vec3,
 ):
     """A point fixed in body ``body`` of world ``w`` at ``offset`` [m], in the object frame."""
-    return wp.transform_point(wp.transform_inverse(obj_pose[w]), wp.transform_point(body_q[w, body], offset))
+    p_world = wp.transform_point(body_q[w, body], offset)
+    return wp.transform_point(wp.transform_inverse(obj_pose[w]), p_world)
 
 
 @wp.kernel
@@ -69,7 +70,8 @@ def closest_point_kernel(
     w, i = wp.tid()
     p = _query_in_object(body_q, obj_pose, w, point_body[i], point_offset[i])
     hit = object_surface(p, obj_type[w], obj_size[w], mesh_id, max_dist)
-    obj_to_wrist = wp.quat_inverse(wp.transform_get_rotation(body_q[w, 0])) * wp.transform_get_rotation(obj_pose[w])
+    wrist_rot = wp.transform_get_rotation(body_q[w, 0])
+    obj_to_wrist = wp.quat_inverse(wrist_rot) * wp.transform_get_rotation(obj_pose[w])
     v = wp.where(hit.sdf > 0.0, hit.point - p, wp.vec3(0.0))
     vec[w, i] = wp.quat_rotate(obj_to_wrist, v)
     normal[w, i] = wp.quat_rotate(obj_to_wrist, hit.normal)
@@ -102,6 +104,12 @@ def _as_warp(x, dtype):
     return wp.from_torch(x, dtype=dtype) if isinstance(x, torch.Tensor) else x
 
 
+def _table(x, np_dtype, wp_dtype, n, device):
+    """A constant per-point table, a scalar broadcast to n rows, copied to the device once."""
+    x = np.asarray(x, dtype=np_dtype)
+    return wp.array(np.broadcast_to(x, (n,) + x.shape[1:]), dtype=wp_dtype, device=device)
+
+
 @dataclass
 class ObjectGeometry:
     """The target object of each of N worlds, all on the sensors' device.
@@ -110,7 +118,7 @@ class ObjectGeometry:
     tensors given to :meth:`from_torch` stay shared, so writing into them updates the object.
 
     Attributes:
-        obj_type: (N,) int32, ``geometry.OBJ_*``: 0 ellipsoid, 1 box, 2 cylinder (axis local z), 3 mesh.
+        obj_type: (N,) int32, ``geometry.OBJ_*``: 0 ellipsoid, 1 box, 2 cylinder (local z), 3 mesh.
         size: (N,) vec3 [m]: semi-axes (ellipsoid), half-extents (box), (radius, -, half-height)
             (cylinder); ignored for meshes.
         pose: (N,) transform, object frame in the world frame.
@@ -125,8 +133,10 @@ class ObjectGeometry:
 
     @classmethod
     def from_torch(cls, obj_type: torch.Tensor, size: torch.Tensor, pose: torch.Tensor, mesh_id: int = 0):
-        """Zero-copy views of torch tensors: (N,) int32, (N, 3) float32 [m], (N, 7) float32 (p, q xyzw)."""
-        return cls(_as_warp(obj_type, wp.int32), _as_warp(size, wp.vec3), _as_warp(pose, wp.transform), mesh_id)
+        """Zero-copy views of (N,) int32, (N, 3) float32 [m] and (N, 7) float32 (p, q xyzw) tensors."""
+        return cls(
+            _as_warp(obj_type, wp.int32), _as_warp(size, wp.vec3), _as_warp(pose, wp.transform), mesh_id
+        )
 
 
 class ClosestPointSensor:
@@ -146,12 +156,15 @@ class ClosestPointSensor:
         dist: (N, P) float32, distance to the object [m], 0 inside.
     """
 
-    def __init__(self, point_body, point_offset, num_worlds: int, device="cpu", max_dist: float = MESH_MAX_DIST):
+    def __init__(
+        self, point_body, point_offset, num_worlds: int, device="cpu", max_dist: float = MESH_MAX_DIST
+    ):
         self.device = wp.get_device(device)
         self.max_dist = float(max_dist)
-        self.point_body = wp.array(np.asarray(point_body, dtype=np.int32), dtype=wp.int32, device=self.device)
-        self.point_offset = wp.array(np.asarray(point_offset, dtype=np.float32), dtype=wp.vec3, device=self.device)
-        shape = (num_worlds, len(self.point_body))
+        num_points = len(point_offset)
+        self.point_body = _table(point_body, np.int32, wp.int32, num_points, self.device)
+        self.point_offset = _table(point_offset, np.float32, wp.vec3, num_points, self.device)
+        shape = (num_worlds, num_points)
         self._vec = wp.zeros(shape, dtype=wp.vec3, device=self.device)
         self._normal = wp.zeros(shape, dtype=wp.vec3, device=self.device)
         self._dist = wp.zeros(shape, dtype=float, device=self.device)
@@ -162,7 +175,7 @@ class ClosestPointSensor:
         """The 23 ForceGrip sense points (wrist, 17 joints, 5 tips) of a ``HandSpec``."""
         return cls(spec.sense_body, spec.sense_offset, num_worlds, device, **kwargs)
 
-    def __call__(self, body_q, objects: ObjectGeometry):
+    def __call__(self, body_q, objects: ObjectGeometry) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Update and return ``(vec, normal, dist)`` for body poses ``body_q`` (N, B) and ``objects``."""
         wp.launch(
             closest_point_kernel,
@@ -199,19 +212,20 @@ class VoxelSensor:
     """
 
     def __init__(
-        self, cell_body, cell_offset, cell_range, num_worlds: int, device="cpu", max_dist: float = MESH_MAX_DIST
+        self,
+        cell_body,
+        cell_offset,
+        cell_range,
+        num_worlds: int,
+        device="cpu",
+        max_dist: float = MESH_MAX_DIST,
     ):
         self.device = wp.get_device(device)
         self.max_dist = float(max_dist)
-        cell_offset = np.asarray(cell_offset, dtype=np.float32)
         num_cells = len(cell_offset)
-        self.cell_body = wp.array(
-            np.broadcast_to(np.asarray(cell_body, dtype=np.int32), (num_cells,)), dtype=wp.int32, device=self.device
-        )
-        self.cell_offset = wp.array(cell_offset, dtype=wp.vec3, device=self.device)
-        self.cell_range = wp.array(
-            np.broadcast_to(np.asarray(cell_range, dtype=np.float32), (num_cells,)), dtype=float, device=self.device
-        )
+        self.cell_body = _table(cell_body, np.int32, wp.int32, num_cells, self.device)
+        self.cell_offset = _table(cell_offset, np.float32, wp.vec3, num_cells, self.device)
+        self.cell_range = _table(cell_range, np.float32, float, num_cells, self.device)
         self._occupancy = wp.zeros((num_worlds, num_cells), dtype=float, device=self.device)
         self.occupancy = wp.to_torch(self._occupancy)
 

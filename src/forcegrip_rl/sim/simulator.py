@@ -293,7 +293,9 @@ class HandSimulator:
         self.dof_acc = torch.zeros(n, 23, device=dev)
         self.contact_force = torch.zeros(n, len(self._capsules), 3, device=dev)
         self.grip_kgf = torch.zeros(n, device=dev)
-        self._decisions = 0
+        self._decision_count = 0
+        self._pending_release: set[int] = set()
+        self._t_body_flags = wp.to_torch(self.model.body_flags).view(n, B)
         self._graph = None
         mesh = self.cfg.object.mesh
         self._mesh_inertia = None
@@ -360,8 +362,17 @@ class HandSimulator:
         self.object_size = torch.where(m, size, self.object_size)
         self.object_spawn_pos = torch.where(m, pos, self.object_spawn_pos)
         self._write_object_shape(mask)
-        self.solver.notify_model_changed(flags | int(newton.ModelFlags.SHAPE_PROPERTIES)
-                                         | int(newton.ModelFlags.BODY_INERTIAL_PROPERTIES))
+        if self.hold_steps > 0:
+            self._t_body_flags[:, self._obj_body] = torch.where(
+                mask, int(newton.BodyFlags.KINEMATIC), self._t_body_flags[:, self._obj_body]
+            )
+            self._pending_release.add(self._decision_count + math.ceil(self.hold_steps / cfg.substeps))
+        self.solver.notify_model_changed(
+            flags
+            | int(newton.ModelFlags.SHAPE_PROPERTIES)
+            | int(newton.ModelFlags.BODY_INERTIAL_PROPERTIES)
+            | int(newton.ModelFlags.BODY_PROPERTIES)
+        )
 
         # forward kinematics of the reset worlds only
         self._t_art_mask.copy_(m.expand_as(self._t_art_mask))
@@ -421,6 +432,8 @@ class HandSimulator:
         if self.cfg.target_velocity:
             self._t_target_qd.copy_(self.last_delta / self.cfg.decision_dt)
         self._t_force_sum.zero_()
+        if self._decision_count in self._pending_release:
+            self._release_objects()
 
         if self.device.is_cuda and self.cfg.cuda_graph:
             if self._graph is None:
@@ -459,17 +472,26 @@ class HandSimulator:
             )
             self.state_0, self.state_1 = self.state_1, self.state_0
 
+    def _release_objects(self) -> None:
+        """Make objects whose hold time is over dynamic again (a host-side scheduled notification)."""
+        self._pending_release.discard(self._decision_count)
+        b = self._obj_body
+        self._t_body_flags[:, b] = torch.where(
+            self._t_hold_left > 0, int(newton.BodyFlags.KINEMATIC), int(newton.BodyFlags.DYNAMIC)
+        ).to(self._t_body_flags.dtype)
+        self.solver.notify_model_changed(int(newton.ModelFlags.BODY_PROPERTIES))
+
     def _after_step(self) -> None:
         cfg = self.cfg
         _, qd_now, _, _ = self._torch_state(self.state_0)
         _, qd_prev, _, _ = self._torch_state(self.state_1)
         fd = self._finger_dof
         self.dof_acc = (qd_now[:, fd : fd + 23] - qd_prev[:, fd : fd + 23]) / cfg.physics_dt
-        self._decisions += 1
+        self._decision_count += 1
         if self._t_overflow is not None:
             self._overflow_acc |= self._t_overflow
         self._max_contacts_seen = torch.maximum(self._max_contacts_seen, self._contact_counter[0])
-        if self._decisions % cfg.overflow_check_every == 0:
+        if self._decision_count % cfg.overflow_check_every == 0:
             self.check_overflow()
         self._hold_wrist()
         self._refresh_outputs()

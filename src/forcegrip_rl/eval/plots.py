@@ -1,0 +1,95 @@
+"""Figures: the can-squeeze scatter and training curves (matplotlib, Agg canvas, PNG files).
+
+Uses ``matplotlib.figure.Figure`` with the Agg canvas directly, so no pyplot state or display is
+involved.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections.abc import Mapping
+from pathlib import Path
+
+import torch
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+__all__ = ["can_squeeze_figure", "read_log", "training_curves"]
+
+
+def _save(fig: Figure, path: str | Path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    FigureCanvasAgg(fig)
+    fig.savefig(path, dpi=150, bbox_inches="tight")
+    return path
+
+
+def can_squeeze_figure(
+    trigger: torch.Tensor,
+    grip_kgf: torch.Tensor,
+    path: str | Path,
+    *,
+    r: float | None = None,
+    f_max: float = 10.0,
+    title: str = "Can squeeze",
+) -> Path:
+    """Scatter of trigger u in [0, 1] against measured total grip force [kgf], with the ideal
+    line ``grip = f_max * u`` (y = 10x) and Pearson r in the title. Returns the PNG path."""
+    fig = Figure(figsize=(4.5, 4.0))
+    ax = fig.add_subplot()
+    ax.scatter(trigger.cpu().numpy(), grip_kgf.cpu().numpy(), s=12, alpha=0.6, label="measured")
+    ax.plot([0.0, 1.0], [0.0, f_max], "k--", lw=1, label=f"y = {f_max:g}x")
+    ax.set_xlabel("trigger u")
+    ax.set_ylabel("total grip force [kgf]")
+    ax.set_xlim(-0.02, 1.02)
+    ax.set_ylim(bottom=0.0)
+    ax.set_title(title if r is None else f"{title} (r = {r:.3f})")
+    ax.legend(loc="upper left")
+    return _save(fig, path)
+
+
+def read_log(path: str | Path, column: str) -> tuple[list[float], list[float]]:
+    """(epochs, values) of one column of a training ``log.csv`` (NaN for empty cells)."""
+    with open(path, newline="") as f:
+        reader = csv.DictReader(f)
+        if reader.fieldnames is None or column not in reader.fieldnames or "epoch" not in reader.fieldnames:
+            raise ValueError(f"{path} has no 'epoch' and {column!r} columns (columns: {reader.fieldnames})")
+        rows = list(reader)
+    return [float(r["epoch"]) for r in rows], [float(r[column]) if r[column] else math.nan for r in rows]
+
+
+def training_curves(
+    logs: Mapping[str, str | Path],
+    path: str | Path,
+    *,
+    column: str = "reward",
+    scale: Mapping[str, float] | None = None,
+    smooth: int = 1,
+) -> Path:
+    """One line per run (label -> ``log.csv``) of ``column`` against epoch. Returns the PNG path.
+
+    Args:
+        logs: curve label (e.g. "C1", "PR-off") -> CSV log written by the PPO recipe.
+        path: output PNG.
+        column: log column to plot (default: mean reward per decision).
+        scale: per-label factor, e.g. ``{"PR-off": 2.0}`` as in the paper (its reward lacks r_p).
+        smooth: moving-average window [epochs]; 1 = raw.
+    """
+    scale = scale or {}
+    fig = Figure(figsize=(6.0, 4.0))
+    ax = fig.add_subplot()
+    for label, log in logs.items():
+        x, y = read_log(log, column)
+        y = torch.tensor(y, dtype=torch.float64) * scale.get(label, 1.0)
+        if smooth > 1 and len(y) >= smooth:
+            y = y.unfold(0, smooth, 1).mean(-1)
+            x = x[smooth - 1 :]
+        suffix = f" (x{scale[label]:g})" if label in scale else ""
+        ax.plot(x, y.numpy(), lw=1.2, label=label + suffix)
+    ax.set_xlabel("epoch")
+    ax.set_ylabel(column)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    return _save(fig, path)

@@ -1,0 +1,238 @@
+"""Evaluate a trained ForceGrip policy: Table 2 metrics or the can-squeeze study.
+
+    python -m forcegrip_rl.recipes.evaluate --checkpoint runs/c1 --episodes 1000
+    python -m forcegrip_rl.recipes.evaluate --checkpoint runs/c1 --can-squeeze --episodes 5
+
+Table 2 mode rolls out the deterministic policy (``--stochastic`` samples instead) from a reset of
+every env, keeps the first ``ceil(K / N)`` (or one fewer) finished episodes of each env so that
+exactly K episodes count, and writes ESR / PR / FR as JSON and a markdown table next to the
+paper's numbers. The env runs in the curriculum phase of the checkpoint's last trained epoch;
+``--set env.key=value`` changes any ``EnvConfig`` field.
+
+Can-squeeze mode builds the env with two extra ``EnvConfig`` fields the env provides for it:
+``object_shape = "can"`` (a fixed beverage-can-sized cylinder) and ``trigger_levels = [u0, u1,
+...]`` (env i holds the trigger constant at ``trigger_levels[i % len]`` for whole episodes). One
+env per level runs K episodes; each episode, after ``--settle-steps`` decisions, gives one point
+(mean trigger, mean measured grip force); the result is Pearson r (paper: 0.884), a JSON file and
+a scatter PNG.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs import EnvBase
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from forcegrip_rl.eval.metrics import PAPER_CAN_SQUEEZE_R, PAPER_TABLE2, can_squeeze_points, pearson_r, table2_metrics
+from forcegrip_rl.eval.plots import can_squeeze_figure
+from forcegrip_rl.models import ForceGripAgent, make_agent
+from forcegrip_rl.recipes.config import ConfigError, RecipeConfig, apply_overrides, config_from_dict, resolve_device
+from forcegrip_rl.recipes.ppo import CheckpointError, load_checkpoint, make_env
+
+__all__ = ["can_squeeze", "evaluate", "main", "markdown_table", "paper_label", "rollout"]
+
+EPISODE_DECISIONS = 90
+"""Time limit of one episode [decisions] (3 s at 30 Hz, spec); bounds the rollout length."""
+KEEP_KEYS = [("next", k) for k in ("reward", "done", "terminated", "truncated", "stats")]
+
+
+def paper_label(cfg: RecipeConfig) -> str:
+    """The Table 2 column a config reproduces: EL-off, PR-off, or its curriculum (C1..C6)."""
+    if cfg.model.el_off:
+        return "EL-off"
+    if cfg.env.get("proximity_reward", True) is False:
+        return "PR-off"
+    return str(cfg.env.get("curriculum", "C1"))
+
+
+def load_agent(ckpt: Mapping[str, Any], device: torch.device) -> tuple[RecipeConfig, ForceGripAgent]:
+    """The checkpoint's config and its agent (eval mode) on ``device``."""
+    cfg = config_from_dict(ckpt["config"])
+    agent = make_agent(cfg.model, device)
+    agent.load_state_dict(ckpt["model"])
+    return cfg, agent.eval()
+
+
+def build_env(
+    cfg: RecipeConfig, ckpt: Mapping[str, Any], num_envs: int, device: torch.device, seed: int, overrides: Mapping[str, Any]
+) -> EnvBase:
+    """The training env with ``overrides``, in the curriculum phase of the last trained epoch."""
+    env = make_env({**cfg.env, **overrides}, num_envs, device, seed)
+    env.curriculum.load_state_dict(ckpt["curriculum"])
+    env.curriculum.advance(max(ckpt["epoch"] - 1, 0))
+    return env
+
+
+@torch.no_grad()
+def rollout(
+    env: EnvBase, agent: ForceGripAgent, episodes_per_env: int, deterministic: bool = True
+) -> TensorDictBase:
+    """Step all envs from a reset until each finished ``episodes_per_env`` episodes.
+
+    Returns the (N, T) ``("next", reward|done|terminated|truncated|stats)`` entries.
+    """
+    exploration = ExplorationType.DETERMINISTIC if deterministic else ExplorationType.RANDOM
+    td = env.reset()
+    finished = torch.zeros(env.batch_size, dtype=torch.long, device=env.device)
+    frames = []
+    with set_exploration_type(exploration):
+        for _ in range(episodes_per_env * EPISODE_DECISIONS):
+            td, carry = env.step_and_maybe_reset(agent.policy(td))
+            frames.append(td.select(*KEEP_KEYS))
+            finished += td["next", "done"].reshape(finished.shape).long()
+            td = carry
+            if bool((finished >= episodes_per_env).all()):
+                break
+    return torch.stack(frames, dim=1)
+
+
+def evaluate(
+    checkpoint: str | Path,
+    episodes: int,
+    *,
+    num_envs: int | None = None,
+    device: str = "auto",
+    seed: int = 12345,
+    deterministic: bool = True,
+    env_overrides: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Table 2 metrics (ESR in [0, 1], PR, FR) of a checkpoint over exactly ``episodes`` episodes.
+
+    ``num_envs`` defaults to ``min(episodes, ppo.num_envs of the training run)``.
+    """
+    ckpt = load_checkpoint(checkpoint)
+    dev = resolve_device(device)
+    cfg, agent = load_agent(ckpt, dev)
+    n = num_envs or min(episodes, cfg.ppo.num_envs)
+    per_env = math.ceil(episodes / n)
+    # The first (episodes mod n) envs contribute per_env episodes, the others one fewer: exactly K.
+    quota = torch.full((n, 1), per_env, device=dev)
+    quota[episodes - (per_env - 1) * n :] = per_env - 1
+    env = build_env(cfg, ckpt, n, dev, seed, env_overrides or {})
+    data = rollout(env, agent, per_env, deterministic)["next"]
+    env.close()
+    metrics = table2_metrics(data["stats", "force_reward"], data["stats", "proximity_reward"], data["done"], data["terminated"], quota)
+    label = paper_label(cfg)
+    return {
+        "checkpoint": ckpt["path"],
+        "epoch": ckpt["epoch"],
+        "label": label,
+        **metrics,
+        "paper": PAPER_TABLE2.get(label),
+        "deterministic": deterministic,
+        "num_envs": n,
+        "seed": seed,
+        "env_overrides": dict(env_overrides or {}),
+    }
+
+
+def markdown_table(result: Mapping[str, Any]) -> str:
+    """ESR (%), PR, FR of :func:`evaluate`'s result beside the paper's Table 2 column."""
+    paper = result.get("paper") or {}
+    ours = f"this run (epoch {result['epoch']}, {result['episodes']} episodes)"
+    lines = [f"| metric | {ours} | paper {result['label']} |", "|---|---|---|"]
+    for key, name, fmt, factor in (("esr", "ESR (%)", ".2f", 100.0), ("pr", "PR", ".3f", 1.0), ("fr", "FR", ".3f", 1.0)):
+        ref = format(paper[key] * factor, fmt) if key in paper else "-"
+        lines.append(f"| {name} | {format(result[key] * factor, fmt)} | {ref} |")
+    return "\n".join(lines) + "\n"
+
+
+def can_squeeze(
+    checkpoint: str | Path,
+    episodes: int,
+    *,
+    levels: Sequence[float],
+    settle_steps: int = 30,
+    device: str = "auto",
+    seed: int = 12345,
+    deterministic: bool = True,
+    env_overrides: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Can-squeeze study: ``episodes`` episodes at each trigger level; Pearson r and the points."""
+    ckpt = load_checkpoint(checkpoint)
+    dev = resolve_device(device)
+    cfg, agent = load_agent(ckpt, dev)
+    overrides = {"object_shape": "can", "trigger_levels": [float(u) for u in levels], **(env_overrides or {})}
+    env = build_env(cfg, ckpt, len(levels), dev, seed, overrides)
+    data = rollout(env, agent, episodes, deterministic)["next"]
+    env.close()
+    u, grip = can_squeeze_points(data["stats", "trigger"], data["stats", "grip_kgf"], data["done"], settle_steps, episodes)
+    return {
+        "checkpoint": ckpt["path"],
+        "epoch": ckpt["epoch"],
+        "pearson_r": pearson_r(u, grip) if len(u) >= 2 else math.nan,
+        "paper_r": PAPER_CAN_SQUEEZE_R["ForceGrip"],
+        "points": len(u),
+        "trigger": u.tolist(),
+        "grip_kgf": grip.tolist(),
+        "settle_steps": settle_steps,
+        "deterministic": deterministic,
+        "seed": seed,
+        "env_overrides": overrides,
+    }
+
+
+def _default_out_dir(checkpoint_path: str) -> Path:
+    path = Path(checkpoint_path)
+    return (path.parent.parent if path.parent.name == "checkpoints" else path.parent) / "eval"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m forcegrip_rl.recipes.evaluate", description=__doc__.split("\n")[0])
+    parser.add_argument("--checkpoint", required=True, help="checkpoint file or run directory (its latest checkpoint)")
+    parser.add_argument("--episodes", type=int, default=1000,
+                        help="episodes in total (Table 2 mode) or per trigger level (--can-squeeze)")
+    parser.add_argument("--num-envs", type=int, help="parallel envs in Table 2 mode (default: min(episodes, training envs))")
+    parser.add_argument("--device", default="auto", help="auto, cpu, cuda or cuda:N")
+    parser.add_argument("--seed", type=int, default=12345, help="env and policy seed")
+    parser.add_argument("--stochastic", action="store_true", help="sample actions instead of the deterministic policy")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="env.KEY=VALUE",
+                        help="override an EnvConfig field for evaluation (TOML literal), repeatable")
+    parser.add_argument("--can-squeeze", action="store_true", help="run the can-squeeze study instead of Table 2")
+    parser.add_argument("--levels", type=int, default=11, help="can squeeze: trigger levels, evenly spaced in [0, 1]")
+    parser.add_argument("--settle-steps", type=int, default=30, help="can squeeze: decisions skipped per episode")
+    parser.add_argument("--out", help="output directory (default: <run dir>/eval)")
+    args = parser.parse_args(argv)
+    if args.episodes < 1 or args.levels < 2:
+        parser.error("--episodes must be >= 1 and --levels >= 2")
+    torch.manual_seed(args.seed)
+    try:
+        if any(not o.startswith("env.") for o in args.overrides):
+            raise ConfigError("evaluation overrides must be env.KEY=VALUE")
+        env_overrides = apply_overrides(RecipeConfig(), args.overrides).env
+        common = {"device": args.device, "seed": args.seed, "deterministic": not args.stochastic, "env_overrides": env_overrides}
+        if args.can_squeeze:
+            levels = torch.linspace(0.0, 1.0, args.levels).tolist()
+            result = can_squeeze(args.checkpoint, args.episodes, levels=levels, settle_steps=args.settle_steps, **common)
+        else:
+            result = evaluate(args.checkpoint, args.episodes, num_envs=args.num_envs, **common)
+    except (ConfigError, CheckpointError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    out = Path(args.out) if args.out else _default_out_dir(result["checkpoint"])
+    out.mkdir(parents=True, exist_ok=True)
+    stem = f"{'can_squeeze' if args.can_squeeze else 'table2'}_epoch{result['epoch']:06d}"
+    (out / f"{stem}.json").write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
+    if args.can_squeeze:
+        png = can_squeeze_figure(torch.tensor(result["trigger"]), torch.tensor(result["grip_kgf"]), out / f"{stem}.png",
+                                 r=result["pearson_r"])
+        print(f"can squeeze: r = {result['pearson_r']:.3f} over {result['points']} episodes "
+              f"(paper {result['paper_r']}); {out / f'{stem}.json'}, {png}")
+    else:
+        table = markdown_table(result)
+        (out / f"{stem}.md").write_text(table, encoding="utf-8")
+        print(table + f"\n{out / f'{stem}.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

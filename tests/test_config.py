@@ -1,0 +1,141 @@
+"""Recipe configuration: files, overrides, validation errors, device defaults (no env needed)."""
+
+import tomllib
+from pathlib import Path
+
+import pytest
+import torch
+
+from forcegrip_rl.recipes.config import (
+    DEVICE_DEFAULTS,
+    ConfigError,
+    RecipeConfig,
+    apply_overrides,
+    config_from_dict,
+    config_to_dict,
+    dump_toml,
+    env_config_class,
+    load_config,
+    resolve_device_defaults,
+)
+from forcegrip_rl.recipes.ppo import build_parser
+
+RECIPES = Path(__file__).resolve().parents[1] / "recipes"
+
+
+def test_defaults():
+    cfg = load_config()
+    assert cfg.ppo.lr == 3e-4 and cfg.ppo.num_envs == 0 and cfg.run.epochs == 2400
+    assert cfg.env == {} and cfg.model.el_off is False
+
+
+def test_cli_override_types():
+    cfg = apply_overrides(
+        RecipeConfig(),
+        ["ppo.lr=1e-4", "ppo.num_minibatches=8", "ppo.normalize_advantage=false", "model.trunk_widths=[512, 256]",
+         "run.name=my_run", "run.wandb=online", "ppo.entropy_coeff=0"],
+    )
+    assert cfg.ppo.lr == 1e-4 and isinstance(cfg.ppo.lr, float)
+    assert cfg.ppo.num_minibatches == 8
+    assert cfg.ppo.normalize_advantage is False
+    assert cfg.model.trunk_widths == (512, 256)
+    assert cfg.run.name == "my_run" and cfg.run.wandb == "online"
+    assert cfg.ppo.entropy_coeff == 0.0 and isinstance(cfg.ppo.entropy_coeff, float)
+
+
+def test_env_overrides_pass_through():
+    cfg = apply_overrides(RecipeConfig(), ["env.curriculum=C3", "env.proximity_reward=false", "env.schedule=[10, 5]"])
+    assert cfg.env["curriculum"] == "C3" and cfg.env["proximity_reward"] is False
+    assert list(cfg.env["schedule"]) == [10, 5]
+
+
+def test_unknown_key_lists_valid_keys():
+    with pytest.raises(ConfigError, match=r"unknown key\(s\) ppo\.learning_rate.*valid ppo keys:.*\blr\b"):
+        apply_overrides(RecipeConfig(), ["ppo.learning_rate=1e-3"])
+    with pytest.raises(ConfigError, match="valid groups"):
+        apply_overrides(RecipeConfig(), ["optim.lr=1e-3"])
+    with pytest.raises(ConfigError, match="valid groups"):
+        config_from_dict({"trainer": {}})
+    with pytest.raises(ConfigError, match="group.key=value"):
+        apply_overrides(RecipeConfig(), ["lr=1e-3"])
+
+
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("ppo.lr=fast", "ppo.lr must be a number"),
+        ("ppo.lr=-1.0", "ppo.lr"),
+        ("ppo.num_minibatches=0", "num_minibatches"),
+        ("ppo.num_minibatches=2.5", "must be an integer"),
+        ("ppo.normalize_advantage=1", "true or false"),
+        ("ppo.lr_schedule=exponential", "one of"),
+        ("ppo.gamma=1.5", "gamma"),
+        ("run.device=tpu", "run.device"),
+        ("run.epochs=0", "run.epochs"),
+        ("model.activation=gelu", "activation"),
+        ("model.trunk_widths=256", "must be a list"),
+    ],
+)
+def test_bad_values_raise(override, message):
+    with pytest.raises(ConfigError, match=message):
+        apply_overrides(RecipeConfig(), [override])
+
+
+def test_recipe_file_and_errors(tmp_path):
+    good = tmp_path / "r.toml"
+    good.write_text('[ppo]\nlr = 1e-3\n[run]\nname = "x"\n')
+    cfg = load_config(good, ["ppo.lr=2e-3"])
+    assert cfg.ppo.lr == 2e-3 and cfg.run.name == "x"  # CLI wins over the file
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[ppo]\nlr = \n")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load_config(bad)
+    with pytest.raises(ConfigError, match="does not exist"):
+        load_config(tmp_path / "missing.toml")
+    typo = tmp_path / "typo.toml"
+    typo.write_text("[run]\nepoch = 3\n")
+    with pytest.raises(ConfigError, match="run.epoch"):
+        load_config(typo)
+
+
+@pytest.mark.parametrize("name", ["c1", "c2", "c3", "c4", "c5", "c6", "pr_off", "el_off", "smoke"])
+def test_shipped_recipes_load(name):
+    cfg = load_config(RECIPES / f"{name}.toml")
+    assert cfg.run.name == name
+    expected = {"pr_off": "C1", "el_off": "C1", "smoke": "C1"}.get(name, name.upper())
+    assert cfg.env["curriculum"] == expected
+    assert cfg.model.el_off is (name == "el_off")
+    assert cfg.env.get("proximity_reward", True) is (name != "pr_off")
+
+
+def test_dump_toml_round_trips():
+    cfg = apply_overrides(RecipeConfig(), ["env.curriculum=C4", "model.trunk_widths=[64]", "ppo.adam_eps=1e-8"])
+    text = dump_toml(cfg)
+    tomllib.loads(text)
+    assert config_to_dict(config_from_dict(tomllib.loads(text))) == config_to_dict(cfg)
+
+
+def test_device_defaults():
+    cfg = RecipeConfig()
+    cpu = resolve_device_defaults(cfg, torch.device("cpu"))
+    cuda = resolve_device_defaults(cfg, torch.device("cuda"))
+    assert (cpu.ppo.num_envs, cpu.ppo.rollout_steps) == (DEVICE_DEFAULTS["cpu"]["num_envs"], DEVICE_DEFAULTS["cpu"]["rollout_steps"])
+    assert cpu.ppo.num_envs <= 16
+    assert cuda.ppo.num_envs >= 1024
+    explicit = resolve_device_defaults(apply_overrides(cfg, ["ppo.num_envs=12", "ppo.rollout_steps=2"]), torch.device("cuda"))
+    assert (explicit.ppo.num_envs, explicit.ppo.rollout_steps) == (12, 2)
+    with pytest.raises(ConfigError, match="divisible"):
+        resolve_device_defaults(apply_overrides(cfg, ["ppo.num_envs=3", "ppo.rollout_steps=3"]), torch.device("cpu"))
+
+
+def test_env_group_checked_against_env_config_when_installed():
+    if env_config_class() is None:
+        pytest.skip("forcegrip_rl.envs.EnvConfig not available yet")
+    with pytest.raises(ConfigError, match="valid env keys"):
+        apply_overrides(RecipeConfig(), ["env.no_such_option=1"])
+
+
+def test_cli_help_lists_flags():
+    text = build_parser().format_help()
+    for flag in ("--set", "--resume", "--stop-at", "--wandb", "--device", "--print-config"):
+        assert flag in text

@@ -1,0 +1,137 @@
+"""Networks: shapes, parameter counts, EL-off switch, normalizer (no env needed)."""
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from forcegrip_rl.models import (
+    ACTION_DIM,
+    LocalVoxelEncoder,
+    ModelConfig,
+    RunningMeanStd,
+    format_parameter_counts,
+    make_agent,
+    parameter_counts,
+)
+
+SMALL = ModelConfig(
+    hand_widths=(32, 16),
+    object_widths=(32, 16),
+    task_widths=(16,),
+    gvs_channels=(4, 8),
+    gvs_features=16,
+    lvs_grid_features=4,
+    lvs_features=16,
+    trunk_widths=(32, 32),
+)
+
+
+def fake_obs(*batch: int) -> TensorDict:
+    g = torch.Generator().manual_seed(0)
+    obs = TensorDict(
+        hand=torch.randn(*batch, 186, generator=g),
+        object=torch.randn(*batch, 141, generator=g),
+        gvs=torch.rand(*batch, 9, 5, 10, generator=g),
+        lvs=torch.rand(*batch, 2160, generator=g),
+        task=torch.randn(*batch, 86, generator=g),
+        batch_size=batch,
+    )
+    return TensorDict(obs=obs, batch_size=batch)
+
+
+@pytest.mark.parametrize("batch", [(5,), (3, 4)])
+def test_policy_and_value_shapes(batch):
+    agent = make_agent(SMALL)
+    td = agent.policy(fake_obs(*batch))
+    assert td["action"].shape == (*batch, ACTION_DIM)
+    assert td["action"].abs().max() <= 1.0
+    assert td["action_log_prob"].shape == batch
+    assert td["loc"].shape == td["scale"].shape == (*batch, ACTION_DIM)
+    assert td["obs_norm", "hand"].shape == (*batch, 186)
+    agent.value(td)
+    assert td["state_value"].shape == (*batch, 1)
+
+
+def test_deterministic_action_is_tanh_of_mean():
+    agent = make_agent(SMALL)
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        a1 = agent.policy(fake_obs(6))
+        a2 = agent.policy(fake_obs(6))
+    torch.testing.assert_close(a1["action"], a2["action"])
+    torch.testing.assert_close(a1["action"], a1["loc"].tanh())
+
+
+def test_default_parameter_counts():
+    agent = make_agent()
+    counts = parameter_counts(agent)
+    assert counts["total"] == sum(p.numel() for p in agent.parameters())
+    assert counts["actor"] == sum(v for k, v in counts.items() if k.startswith("actor/"))
+    assert counts["critic"] == sum(v for k, v in counts.items() if k.startswith("critic/"))
+    # Same encoder design, separate weights: every encoder has the same size in both networks.
+    for part in ("hand", "object", "gvs", "lvs", "task", "trunk"):
+        assert counts[f"actor/{part}"] == counts[f"critic/{part}"] > 0
+    assert counts["actor/head"] == 256 * ACTION_DIM + ACTION_DIM
+    assert counts["critic/head"] == 256 + 1
+    assert counts["actor/log_std"] == ACTION_DIM
+    assert counts["actor/hand"] == 186 * 256 + 256 + 256 * 128 + 128
+    assert "total" in format_parameter_counts(counts)
+
+
+def test_actor_and_critic_share_no_parameters():
+    agent = make_agent(SMALL)
+    actor = {id(p) for p in agent.actor.parameters()}
+    critic = {id(p) for p in agent.critic.parameters()}
+    assert actor and critic and not actor & critic
+
+
+def test_el_off_removes_low_dim_encoders_but_keeps_voxel_encoders():
+    on = make_agent(SMALL)
+    off = make_agent(ModelConfig(**{**SMALL.__dict__, "el_off": True}))
+    c_on, c_off = parameter_counts(on), parameter_counts(off)
+    for role in ("actor", "critic"):
+        for part in ("hand", "object", "task"):
+            assert c_on[f"{role}/{part}"] > 0 and c_off[f"{role}/{part}"] == 0
+        for part in ("gvs", "lvs"):
+            assert c_on[f"{role}/{part}"] == c_off[f"{role}/{part}"] > 0
+    trunk_in = off.actor.module[0].module.trunk[0].in_features
+    assert trunk_in == 186 + 141 + 86 + SMALL.gvs_features + SMALL.lvs_features
+    assert on.actor.module[0].module.trunk[0].in_features == 16 + 16 + 16 + SMALL.gvs_features + SMALL.lvs_features
+    assert off.policy(fake_obs(2))["action"].shape == (2, ACTION_DIM)
+
+
+def test_local_voxel_encoder_is_per_grid():
+    enc = LocalVoxelEncoder([(2, 2, 2), (3, 1, 1)], grid_features=4, out_features=5, activation=torch.nn.ELU)
+    assert enc.in_features == 11 and len(enc.grids) == 2
+    assert enc.grids[0][0].in_features == 8 and enc.grids[1][0].in_features == 3
+    assert enc(torch.rand(7, 11)).shape == (7, 5)
+    spec_total = make_agent(SMALL).actor.module[0].module.encoder.lvs.in_features
+    assert spec_total == 2160
+
+
+def test_running_mean_std_matches_batch_statistics():
+    x = torch.randn(1000, 3, dtype=torch.float64) * torch.tensor([1.0, 5.0, 0.1]) + torch.tensor([2.0, -1.0, 0.0])
+    rms = RunningMeanStd(3)
+    for chunk in x.split(137):
+        rms.update(chunk)
+    torch.testing.assert_close(rms.mean, x.mean(0))
+    torch.testing.assert_close(rms.var, x.var(0, unbiased=False))
+    assert rms.count.item() == 1000
+
+
+def test_normalizer_state_travels_in_state_dict():
+    a, b = make_agent(SMALL), make_agent(SMALL)
+    obs = fake_obs(64)
+    a.normalizer.update(obs)
+    b.load_state_dict(a.state_dict())
+    torch.testing.assert_close(b.normalizer.stats["hand"].mean, a.normalizer.stats["hand"].mean)
+    normed = a.normalizer(obs.clone())["obs_norm", "hand"]
+    assert normed.mean(0).abs().max() < 1e-4
+    assert normed.abs().max() <= SMALL.obs_clip
+
+
+def test_bad_model_config_raises():
+    with pytest.raises(ValueError, match="activation"):
+        ModelConfig(activation="gelu")
+    with pytest.raises(ValueError, match="trunk_widths"):
+        ModelConfig(trunk_widths=())

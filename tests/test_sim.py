@@ -1,0 +1,164 @@
+"""Physics facts of the simulated ForceGrip hand (real SolverMuJoCo on CPU, a few worlds)."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from forcegrip_rl.assets import load_hand_spec
+from forcegrip_rl.sim import GRAVITY, HandSimulator, ObjectConfig, SimConfig
+from forcegrip_rl.sim.rotations import quat_apply
+
+SPHERE = dict(types=("sphere",), fixed_size=(0.035, 0.035, 0.035), random_rotation=False,
+              offset_min=(0.0, 0.0, 0.0), offset_max=(0.0, 0.0, 0.0))
+
+
+def make(n=2, **kw):
+    obj = kw.pop("object", ObjectConfig())
+    return HandSimulator(SimConfig(num_worlds=n, object=obj, **kw))
+
+
+def test_model_facts():
+    spec = load_hand_spec()
+    sim = make(1, initial_pose="zero", initial_noise_deg=0.0, random_wrist_rotation=False)
+    assert sim.bodies_per_world == 19  # wrist + 17 links + object
+    assert sim.dofs_per_world == 6 + 23 + 6
+    assert len(sim._capsules) == 19
+    np.testing.assert_allclose(sim.dof_lower.numpy(), spec.dof_lower, atol=1e-6)
+    # zero-pose forward kinematics matches the spec's bone positions (1 mm)
+    np.testing.assert_allclose(sim.joint_pos[0].numpy(), spec.zero_body_pos_in_wrist[1:], atol=1e-3)
+    sense = np.array([p["position_in_wrist_at_zero_m"] for p in __import__("forcegrip_rl.assets", fromlist=["x"]).load_hand_json()["sense_points"]])
+    np.testing.assert_allclose(sim.tip_pos[0].numpy(), sense[18:], atol=1e-3)
+    # no hand-hand collisions: every capsule pair is filtered
+    pairs = sim.model.shape_collision_filter_pairs
+    caps = sim._capsules
+    assert all((min(a, b), max(a, b)) in pairs for i, a in enumerate(caps) for b in caps[i + 1:])
+
+
+def test_released_object_falls_under_open_hand():
+    sim = make(2, object=ObjectConfig(**SPHERE), random_wrist_rotation=False, initial_noise_deg=0.0)
+    z0 = sim.object_pos_w[:, 2].clone()
+    for _ in range(15):  # 0.5 s hold
+        sim.step(torch.zeros(2, 23))
+    assert torch.allclose(sim.object_pos_w[:, 2], z0, atol=1e-5), "object must be held during hold_time"
+    for _ in range(9):  # 0.3 s free fall: 0.5 g t^2 = 0.44 m
+        sim.step(torch.zeros(2, 23))
+    drop = z0 - sim.object_pos_w[:, 2]
+    assert torch.all(drop > 0.3), drop
+
+
+def test_closing_hand_grip_grows_on_held_object(flexion_mask):
+    sim = make(2, object=ObjectConfig(**SPHERE), initial_noise_deg=0.0, hold_time=1.0)
+    a = torch.zeros(2, 23)
+    a[:, flexion_mask] = -0.3
+    grips = []
+    for _ in range(14):
+        sim.step(a)
+        grips.append(sim.grip_kgf.clone())
+    assert torch.all(grips[3] > 0.05), grips[3]
+    assert torch.all(grips[13] > 1.5 * grips[3]), (grips[3], grips[13])
+    # total grip equals the sum of the 19 capped force magnitudes
+    torch.testing.assert_close(sim.grip_kgf, sim.contact_force.norm(dim=-1).sum(-1) / GRAVITY)
+
+
+def test_limits_hold_under_maximal_actions():
+    sim = make(2, object=ObjectConfig(**SPHERE))
+    for sign in (1.0, -1.0):
+        for _ in range(25):
+            sim.step(torch.full((2, 23), 5.0 * sign))  # clipped to [-1, 1]
+            assert torch.all(sim.dof_target <= sim.dof_upper + 1e-6)
+            assert torch.all(sim.dof_target >= sim.dof_lower - 1e-6)
+            assert torch.all(sim.last_delta.abs() <= math.radians(5.0) + 1e-6)
+        slack = math.radians(3.0)  # soft limit constraint
+        assert torch.all(sim.dof_pos <= sim.dof_upper + slack)
+        assert torch.all(sim.dof_pos >= sim.dof_lower - slack)
+
+
+def test_partial_reset_leaves_other_worlds_untouched(flexion_mask):
+    """Resetting world 1 leaves worlds 0 and 2 bit-identical, now and in later physics steps."""
+    ref, sim = make(3), make(3)
+    a = torch.zeros(3, 23)
+    a[:, flexion_mask] = -0.4
+    jq = lambda s: s._torch_state(s.state_0)[0].clone()  # noqa: E731
+    for _ in range(16):
+        ref.step(a)
+        sim.step(a)
+    before = jq(sim)
+    size_before = sim.object_size.clone()
+    sim.reset(torch.tensor([False, True, False]))
+    after = jq(sim)
+    assert torch.equal(after[[0, 2]], before[[0, 2]])
+    assert not torch.equal(after[1], before[1])
+    assert torch.equal(sim.object_size[[0, 2]], size_before[[0, 2]])
+    assert bool(sim.held[1]) and not bool(sim.held[0])
+    for _ in range(5):
+        ref.step(a)
+        sim.step(a)
+    assert torch.equal(jq(sim)[[0, 2]], jq(ref)[[0, 2]])
+    assert torch.equal(sim.contact_force[[0, 2]], ref.contact_force[[0, 2]])
+
+
+def test_resets_are_seeded():
+    a, b = make(2, seed=7), make(2, seed=7)
+    assert torch.equal(a.object_size, b.object_size) and torch.equal(a.wrist_quat_w, b.wrist_quat_w)
+    c = make(2, seed=8)
+    assert not torch.equal(a.object_size, c.object_size)
+
+
+def test_wrist_follows_commanded_trajectory():
+    sim = make(2, random_wrist_rotation=False)
+    S, dt = sim.cfg.substeps, sim.cfg.physics_dt
+    v = torch.tensor([[0.1, 0.0, 0.0], [0.0, -0.2, 0.05]])
+    for k in range(3):
+        t = (k * S + torch.arange(1, S + 1)) * dt
+        sim.wrist_traj["pos"].copy_(v[:, None, :] * t[None, :, None])
+        sim.wrist_traj["lin_vel"].copy_(v[:, None, :].expand(2, S, 3))
+        sim.step(torch.zeros(2, 23))
+    torch.testing.assert_close(sim.wrist_pos_w, v * 3 * S * dt, atol=1e-6, rtol=0)
+    # the hand moves with it: joint positions in the wrist frame barely change
+    assert float(sim.body_pos_w[:, 5, 0].sub(sim.wrist_pos_w[:, 0]).abs().max()) < 0.5
+
+
+def test_contact_forces_are_in_the_wrist_frame(flexion_mask):
+    """Same object and hand in the wrist frame, different wrist rotations: the wrist-frame forces
+    agree, the world-frame ones do not."""
+    sim = make(3, object=ObjectConfig(**SPHERE), initial_noise_deg=0.0, hold_time=1.0)
+    a = torch.zeros(3, 23)
+    a[:, flexion_mask] = -0.3
+    for _ in range(12):
+        sim.step(a)
+    f = sim.contact_force
+    assert float(f.norm(dim=-1).sum(-1).min()) > 1.0
+    rel = (f[1:] - f[0]).norm(dim=-1).sum(-1) / f[0].norm(dim=-1).sum()
+    assert torch.all(rel < 0.35), rel
+    world = quat_apply(sim.wrist_quat_w[:, None, :], f)
+    rel_world = (world[1:] - world[0]).norm(dim=-1).sum(-1) / f[0].norm(dim=-1).sum()
+    assert torch.all(rel_world > 0.5), rel_world
+
+
+def test_bad_inputs_raise_clear_errors():
+    sim = make(2)
+    bad = torch.zeros(2, 23)
+    bad[1, 3] = float("nan")
+    with pytest.raises(ValueError, match="non-finite action"):
+        sim.step(bad)
+    with pytest.raises(ValueError, match="shape"):
+        sim.step(torch.zeros(2, 22))
+    with pytest.raises(ValueError, match="num_worlds"):
+        SimConfig(num_worlds=0)
+    with pytest.raises(ValueError, match="initial_pose"):
+        SimConfig(initial_pose="fist")
+    with pytest.raises(ValueError, match="types"):
+        ObjectConfig(types=("torus",))
+
+
+def test_overflow_is_reported():
+    from forcegrip_rl.sim import ContactOverflowError
+
+    sim = make(2, object=ObjectConfig(**SPHERE), contacts_per_world=1, overflow_check_every=1,
+               initial_pose="zero", initial_noise_deg=0.0)
+    a = torch.full((2, 23), -1.0)
+    with pytest.raises(ContactOverflowError, match="contacts_per_world"):
+        for _ in range(15):
+            sim.step(a)
