@@ -223,8 +223,8 @@ class ForceGripAgent(nn.Module):
 
     Attributes:
         policy: ``TensorDictSequential(normalizer, actor)``: raw env observation -> action; what
-            evaluation and deployment run. The exploration type (``set_exploration_type``) selects
-            sampling or the deterministic action.
+            evaluation and deployment run. It returns the deterministic action (tanh of the mean)
+            unless called under ``set_exploration_type(ExplorationType.RANDOM)`` (training).
         normalizer: ``policy[0]``, the :class:`ObsNormalizer` (in: raw low-dim obs; out:
             ``NORMALIZED_KEYS``).
         actor: ``policy[1]``, a ``ProbabilisticActor`` (in: ``NET_IN_KEYS``; out: ``"loc"``,

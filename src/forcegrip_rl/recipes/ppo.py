@@ -46,6 +46,7 @@ import numpy as np
 import torch
 from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
+from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 from tqdm import tqdm
@@ -136,13 +137,14 @@ def collect(env: EnvBase, agent: ForceGripAgent, td: TensorDictBase, steps: int)
     observation to continue from.
     """
     frames = []
-    for _ in range(steps):
-        agent.policy(td)
-        agent.critic(td)
-        td, carry = env.step_and_maybe_reset(td)
-        agent.value(td["next"])
-        frames.append(td.exclude(*NEXT_OBS_KEYS))
-        td = carry
+    with set_exploration_type(ExplorationType.RANDOM):  # the actor's default is the deterministic action
+        for _ in range(steps):
+            agent.policy(td)
+            agent.critic(td)
+            td, carry = env.step_and_maybe_reset(td)
+            agent.value(td["next"])
+            frames.append(td.exclude(*NEXT_OBS_KEYS))
+            td = carry
     return torch.stack(frames, dim=1), td
 
 

@@ -1,0 +1,212 @@
+"""The TorchRL ForceGrip env: specs, observation layout, sensors in the env, rewards, trigger,
+partial resets, termination and truncation, curriculum phases, config errors (CPU)."""
+
+import math
+
+import pytest
+import torch
+from torchrl.envs.utils import check_env_specs
+
+from forcegrip_rl.assets import load_hand_json, load_hand_spec
+from forcegrip_rl.curriculum import Curriculum
+from forcegrip_rl.envs import EnvConfig, make_env
+from forcegrip_rl.transforms import FLAT_LAYOUT, TriggerSignal, WristMotion, force_reward, proximity_reward
+
+SPHERE = {"types": ["sphere"], "fixed_size": [0.03, 0.03, 0.03], "random_rotation": False,
+          "offset_min": [0.0, 0.0, 0.0], "offset_max": [0.0, 0.0, 0.0]}
+
+
+@pytest.fixture(scope="module")
+def env():
+    return make_env(EnvConfig(flat_observation=True), num_envs=3, seed=1)
+
+
+def test_check_env_specs(env):
+    check_env_specs(env, seed=None)
+
+
+def test_observation_groups_and_flat_layout(env):
+    td = env.rollout(3, break_when_any_done=False)[:, -1]["next"]
+    n = 3
+    sizes = {"hand": 186, "object": 141, "lvs": 2160, "task": 86}
+    for k, size in sizes.items():
+        assert td["obs", k].shape == (n, size)
+    assert td["obs", "gvs"].shape == (n, 9, 5, 10)
+    flat = td["observation_flat"]
+    layout = load_hand_json()["observation_layout"]
+    assert flat.shape == (n, layout["total"]) == (n, 3023)
+    # every spec block sits at the spec's offset
+    blocks = {b["name"]: (b["offset"], b["size"]) for b in layout["blocks"]}
+    check = {
+        "jointAndEndEffectorPositions": td["obs", "hand"][:, :66],
+        "jointDoFs": td["obs", "hand"][:, 66:89],
+        "jointDoFAccelerations": td["obs", "hand"][:, 163:186],
+        "objectGravity": td["gravity"],
+        "gvs": td["obs", "gvs"].reshape(n, -1),
+        "lvs": td["obs", "lvs"],
+        "closestPointVectors": td["closest"],
+        "normalVectors": td["normals"],
+        "forceVectors": td["contact_force"],
+        "triggerValues": td["trigger_history"],
+        "previousAction": td["prev_action"],
+    }
+    for name, value in check.items():
+        off, size = blocks[name]
+        torch.testing.assert_close(flat[:, off : off + size], value.reshape(n, size), msg=name)
+    assert sum(s for _, s, _ in FLAT_LAYOUT) == 3023
+    torch.testing.assert_close(td["gravity"].norm(dim=-1), torch.full((n,), 9.81))
+
+
+def test_unity_frame_negates_x():
+    env = make_env(EnvConfig(flat_observation=True, flat_frame="unity"), num_envs=2)
+    td = env.reset()
+    flat = td["observation_flat"]
+    torch.testing.assert_close(flat[:, 186], -td["gravity"][:, 0])
+    torch.testing.assert_close(flat[:, 0], -td["obs", "hand"][:, 0])
+    torch.testing.assert_close(flat[:, 1], td["obs", "hand"][:, 1])
+
+
+def test_closest_point_of_wrist_to_placed_sphere():
+    """Wrist sense point (origin) to a sphere of radius r at centre c: vec = c (1 - r/|c|)."""
+    env = make_env(EnvConfig(sim={"object": SPHERE}), num_envs=2)
+    td = env.reset()
+    sim = env.base_env.sim
+    c = sim.object_pos
+    expected = c * (1.0 - 0.03 / c.norm(dim=-1, keepdim=True))
+    torch.testing.assert_close(td["closest"][:, :3], expected, atol=1e-4, rtol=0)
+    torch.testing.assert_close(td["normals"][:, :3], -c / c.norm(dim=-1, keepdim=True), atol=1e-4, rtol=0)
+    torch.testing.assert_close(td["closest_dist"][:, 0], c.norm(dim=-1) - 0.03, atol=1e-4, rtol=0)
+    # the GVS cell nearest the sphere centre is inside it
+    spec = load_hand_spec()
+    cell = torch.as_tensor(spec.gvs_cells, dtype=torch.float32)
+    d = (cell[None] - c[:, None]).norm(dim=-1)
+    inside = d.argmin(dim=1)
+    gvs = td["obs", "gvs"].reshape(2, -1)
+    assert torch.all(gvs[torch.arange(2), inside] == 1.0)
+    far = d > 0.03 + spec.gvs_range
+    assert torch.all(gvs[far] == 0.0)
+
+
+def test_reward_terms_match_formulas(env):
+    td = env.rollout(4, break_when_any_done=False)
+    prev, nxt = td[:, -1], td[:, -1]["next"]
+    rf, target = force_reward(nxt["grip_kgf"], prev["trigger_history"], 10.0)
+    torch.testing.assert_close(nxt["stats", "force_reward"], rf)
+    torch.testing.assert_close(nxt["stats", "target_kgf"], 10.0 * prev["trigger_history"].mean(-1, keepdim=True))
+    w = torch.as_tensor(load_hand_spec().proximity_weight, dtype=torch.float32)
+    c = nxt["closest"].view(3, 23, 3) * 100.0
+    rp = (w * torch.exp(-0.07 * (c**2).sum(-1))).sum(-1, keepdim=True)
+    torch.testing.assert_close(nxt["stats", "proximity_reward"], rp)
+    torch.testing.assert_close(nxt["reward"], rf + rp)
+    # hand computations of the formulas on known numbers
+    r, t = force_reward(torch.tensor([[3.0]]), torch.tensor([[0.5] * 6]), 10.0)
+    assert math.isclose(float(t), 5.0) and math.isclose(float(r), math.exp(-4.0), rel_tol=1e-6)
+    one_cm = torch.zeros(1, 69)
+    one_cm[0, 0::3] = 0.01
+    assert math.isclose(float(proximity_reward(one_cm, w)), math.exp(-0.07), rel_tol=1e-6)
+
+
+def test_proximity_reward_off_still_logged():
+    env = make_env(EnvConfig(proximity_reward=False), num_envs=2)
+    td = env.rollout(2, break_when_any_done=False)
+    torch.testing.assert_close(td["next", "reward"], td["next", "stats", "force_reward"])
+    assert float(td["next", "stats", "proximity_reward"].sum()) > 0.0
+
+
+def test_trigger_generator_ranges():
+    env = make_env(EnvConfig(), num_envs=64)
+    trig = env.transform[0]
+    assert isinstance(trig, TriggerSignal)
+    trig.varying = True
+    env.reset()
+    f, amp, off = trig._params[:, 1], trig._params[:, 2], trig._params[:, 3]
+    assert f.min() >= 1 / 12 and f.max() <= 0.5 and amp.min() >= 0 and amp.max() <= 2.0
+    assert off.min() >= -1.0 and off.max() <= 1.0
+    us = [trig._value(env.device) for _ in range(100)]
+    u = torch.cat(us, 1)
+    assert u.min() >= 0.0 and u.max() <= 1.0 and u.std() > 0.05
+    trig.varying = False
+    td = env.rollout(5, break_when_any_done=False)
+    u = td["next", "trigger"]
+    assert torch.all(u == u[:, :1]), "constant mode must hold the trigger per episode"
+
+
+def test_partial_reset_keeps_other_histories_and_triggers():
+    env = make_env(EnvConfig(), num_envs=3)
+    env.transform[0].varying = True
+    td = env.reset()
+    for _ in range(4):
+        td = env.rand_step(td)
+        td = td["next"]
+    hist, trig = td["trigger_history"].clone(), td["trigger"].clone()
+    td.set("_reset", torch.tensor([[True], [False], [False]]))
+    out = env.reset(td)
+    torch.testing.assert_close(out["trigger_history"][1:], hist[1:])
+    torch.testing.assert_close(out["trigger"][1:], trig[1:])
+    assert torch.all(out["trigger_history"][0] == out["trigger"][0])
+    assert int(out["step_count"][0]) == 0 and int(out["step_count"][1]) == 4
+
+
+def test_termination_and_truncation():
+    # open hand, no grip, palm facing sideways: released objects fall out -> terminated
+    env = make_env(EnvConfig(episode_length=60, sim={"random_wrist_rotation": False}), num_envs=2)
+    td = env.rollout(40, break_when_any_done=True)
+    assert bool(td["next", "terminated"][:, -1].any())
+    assert not bool(td["next", "truncated"][:, -1].any())
+    assert bool(td["next", "object_drift"][:, -1].max() > 0.1)
+    env = make_env(EnvConfig(episode_length=5), num_envs=2)
+    td = env.rollout(5, break_when_any_done=False)
+    assert torch.all(td["next", "truncated"][:, -1]) and torch.all(td["next", "done"][:, -1])
+
+
+def _factors(c: Curriculum):
+    return c.trigger.varying, c.wrist.enabled
+
+
+@pytest.mark.parametrize(
+    "name, expected",
+    [
+        ("C1", [(0, "P1", (False, False)), (1200, "P2", (True, False)), (1600, "P3", (True, True))]),
+        ("C2", [(0, "P1", (False, False)), (1200, "P2-b", (False, True)), (1600, "P3-b", (True, True))]),
+        ("C3", [(1199, "P1", (False, False)), (1200, "P2+P3", (True, True)), (5000, "P2+P3", (True, True))]),
+        ("C4", [(0, "P1+P2", (True, False)), (1599, "P1+P2", (True, False)), (1600, "P3", (True, True))]),
+        ("C5", [(0, "P1+P2-b", (False, True)), (1600, "P3-b", (True, True))]),
+        ("C6", [(0, "P1+P2+P3", (True, True)), (3000, "P1+P2+P3", (True, True))]),
+    ],
+)
+def test_curriculum_phases_enable_exactly_their_factors(name, expected):
+    c = Curriculum(name, TriggerSignal(1 / 30), WristMotion())
+    for epoch, stage, factors in expected:
+        assert c.advance(epoch) == stage
+        assert _factors(c) == factors
+    state = c.state_dict()
+    d = Curriculum(name, TriggerSignal(1 / 30), WristMotion())
+    d.load_state_dict(state)
+    assert d.stage == c.stage and _factors(d) == _factors(c)
+
+
+def test_phase_behaviour_in_env():
+    """P1: the wrist never moves; P3: it moves once the object is released."""
+    env = make_env(EnvConfig(curriculum="C1", schedule=(2, 2)), num_envs=2)
+    sim = env.base_env.sim
+    env.reset()
+    p0 = sim.wrist_pos_w.clone()
+    env.rollout(20, break_when_any_done=False)
+    assert torch.equal(sim.wrist_pos_w, p0)
+    env.curriculum.advance(4)
+    td = env.reset()
+    env.rollout(20, break_when_any_done=False, auto_reset=False, tensordict=td)
+    assert float((sim.wrist_pos_w - p0).norm(dim=-1).min()) > 1e-4
+
+
+def test_bad_config_raises():
+    with pytest.raises(ValueError, match="curriculum"):
+        EnvConfig(curriculum="C9")
+    with pytest.raises(ValueError, match="unknown key"):
+        EnvConfig.from_dict({"curiculum": "C1"})
+    with pytest.raises(ValueError, match="trigger_levels"):
+        EnvConfig(trigger_levels=(0.5, 1.5))
+    with pytest.raises(ValueError, match="unknown key"):
+        make_env(EnvConfig(sim={"contacts_per_wrld": 3}), num_envs=1)
+    with pytest.raises(ValueError, match="schedule"):
+        Curriculum("C1", TriggerSignal(1 / 30), WristMotion(), schedule=(1, 2, 3))
