@@ -435,11 +435,15 @@ class HandSimulator:
         if self._decision_count in self._pending_release:
             self._release_objects()
 
-        if self.device.is_cuda and self.cfg.cuda_graph:
-            if self._graph is None:
+        if self.device.is_cuda and self.cfg.cuda_graph and self._graph is None:
+            try:
                 with wp.ScopedCapture(device=self.device) as cap:
                     self._physics_steps()
                 self._graph = cap.graph
+            except Exception as e:  # a step path that cannot be captured still runs, slower
+                warnings.warn(f"CUDA graph capture failed ({e!r}); stepping without a graph", RuntimeWarning, stacklevel=2)
+                self.cfg.cuda_graph = False
+        if self._graph is not None:
             wp.capture_launch(self._graph)
         else:
             self._physics_steps()

@@ -1,0 +1,108 @@
+"""Evaluation metrics and plots on hand-made rollouts with known answers (no env needed)."""
+
+import math
+
+import pytest
+import torch
+
+from forcegrip_rl.eval.metrics import (
+    can_squeeze_points,
+    episode_index,
+    episode_success_ratio,
+    finished_mask,
+    mean_over_finished,
+    pearson_r,
+    step_in_episode,
+    table2_metrics,
+)
+from forcegrip_rl.eval.plots import can_squeeze_figure, training_curves
+from forcegrip_rl.recipes.evaluate import markdown_table
+
+# Three envs, seven decisions. Episode ends (done) and terminations:
+#   env 0: episode A = t0..2 terminated, episode B = t3..5 time limit, t6 unfinished
+#   env 1: one unfinished episode
+#   env 2: t0 terminated, t1..2 time limit, t3 terminated, t4..6 time limit
+DONE = torch.tensor([[0, 0, 1, 0, 0, 1, 0], [0, 0, 0, 0, 0, 0, 0], [1, 0, 1, 1, 0, 0, 1]], dtype=torch.bool)
+TERM = torch.tensor([[0, 0, 1, 0, 0, 0, 0], [0, 0, 0, 0, 0, 0, 0], [1, 0, 0, 1, 0, 0, 0]], dtype=torch.bool)
+
+
+def test_episode_bookkeeping():
+    assert episode_index(DONE).tolist() == [[0, 0, 0, 1, 1, 1, 2], [0] * 7, [0, 1, 1, 2, 3, 3, 3]]
+    assert step_in_episode(DONE).tolist() == [[0, 1, 2, 0, 1, 2, 0], [0, 1, 2, 3, 4, 5, 6], [0, 0, 1, 0, 0, 1, 2]]
+    assert finished_mask(DONE).tolist() == [[True] * 6 + [False], [False] * 7, [True] * 7]
+    assert finished_mask(DONE, max_episodes=1).tolist() == [[True] * 3 + [False] * 4, [False] * 7, [True] + [False] * 6]
+
+
+def test_esr():
+    # 6 finished episodes, 3 reached the time limit.
+    assert episode_success_ratio(DONE, TERM) == pytest.approx(0.5)
+    # First episode of each env only: env 0 terminated, env 2 terminated.
+    assert episode_success_ratio(DONE, TERM, max_episodes=1) == 0.0
+    # Per-env quota: env 0 two episodes (1 success), env 2 three (1 success).
+    quota = torch.tensor([[2], [5], [3]])
+    assert episode_success_ratio(DONE, TERM, max_episodes=quota) == pytest.approx(2 / 5)
+    # (N, T, 1) input is accepted; no finished episode gives NaN.
+    assert episode_success_ratio(DONE.unsqueeze(-1), TERM.unsqueeze(-1)) == pytest.approx(0.5)
+    assert math.isnan(episode_success_ratio(torch.zeros(2, 4, dtype=torch.bool), torch.zeros(2, 4, dtype=torch.bool)))
+
+
+def test_per_step_means_over_finished_episodes():
+    values = torch.arange(21, dtype=torch.float32).reshape(3, 7)
+    # Finished decisions: env 0 t0..5 (0..5) and all of env 2 (14..20).
+    expected = (sum(range(0, 6)) + sum(range(14, 21))) / 13
+    assert mean_over_finished(values, DONE) == pytest.approx(expected)
+    fr = torch.full((3, 7, 1), 0.25)
+    pr = torch.full((3, 7, 1), 0.75)
+    m = table2_metrics(fr, pr, DONE.unsqueeze(-1), TERM.unsqueeze(-1))
+    assert m == {"esr": pytest.approx(0.5), "pr": pytest.approx(0.75), "fr": pytest.approx(0.25), "episodes": 6, "decisions": 13}
+
+
+def test_per_step_mean_weights_long_episodes_more():
+    # Episode 1: 1 decision, reward 1. Episode 2: 3 decisions, reward 0. Per-step mean = 1/4, not 1/2.
+    done = torch.tensor([[1, 0, 0, 1]], dtype=torch.bool)
+    assert mean_over_finished(torch.tensor([[1.0, 0.0, 0.0, 0.0]]), done) == pytest.approx(0.25)
+
+
+def test_pearson_r():
+    x = torch.tensor([0.0, 1.0, 2.0, 3.0])
+    assert pearson_r(x, 3 * x + 1) == pytest.approx(1.0)
+    assert pearson_r(x, -x) == pytest.approx(-1.0)
+    assert pearson_r(torch.tensor([1.0, 2.0, 3.0]), torch.tensor([1.0, 3.0, 2.0])) == pytest.approx(0.5)
+    assert math.isnan(pearson_r(x, torch.ones(4)))
+    with pytest.raises(ValueError):
+        pearson_r(x, x[:3])
+
+
+def test_can_squeeze_reduction():
+    trigger = torch.tensor([[0.2] * 7, [0.5] * 7, [0.9] * 7])
+    grip = torch.arange(21, dtype=torch.float32).reshape(3, 7)
+    u, g = can_squeeze_points(trigger, grip, DONE, settle_steps=1)
+    # env 0: episodes t0..2 -> t1,t2 ; t3..5 -> t4,t5. env 1 unfinished. env 2: t0 and t3 too short,
+    # t1..2 -> t2 ; t4..6 -> t5,t6.
+    assert u.tolist() == pytest.approx([0.2, 0.2, 0.9, 0.9])
+    assert g.tolist() == pytest.approx([1.5, 4.5, 16.0, 19.5])
+    u1, g1 = can_squeeze_points(trigger, grip, DONE, settle_steps=0, max_episodes=1)
+    assert u1.tolist() == pytest.approx([0.2, 0.9]) and g1.tolist() == pytest.approx([1.0, 14.0])
+
+
+def test_plots_write_pngs(tmp_path):
+    u = torch.linspace(0, 1, 11)
+    png = can_squeeze_figure(u, 10 * u + 0.1 * torch.randn(11), tmp_path / "can.png", r=0.99)
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    logs = {}
+    for label, level in (("C1", 1.0), ("PR-off", 0.4)):
+        path = tmp_path / f"{label}.csv"
+        path.write_text("epoch,reward,phase\n" + "".join(f"{e},{level * e / 10},P1\n" for e in range(1, 11)))
+        logs[label] = path
+    curves = training_curves(logs, tmp_path / "curves.png", scale={"PR-off": 2.0}, smooth=3)
+    assert curves.stat().st_size > 0
+    with pytest.raises(ValueError, match="columns"):
+        training_curves(logs, tmp_path / "bad.png", column="missing")
+
+
+def test_markdown_table():
+    result = {"epoch": 2400, "episodes": 1000, "label": "C1", "esr": 0.8, "pr": 0.6, "fr": 0.5,
+              "paper": {"esr": 0.813, "pr": 0.635, "fr": 0.607}}
+    table = markdown_table(result)
+    assert "| ESR (%) | 80.00 | 81.30 |" in table
+    assert "| FR | 0.500 | 0.607 |" in table
