@@ -41,7 +41,7 @@ from forcegrip_rl.recipes.ppo import CheckpointError, load_checkpoint, make_env
 __all__ = ["can_squeeze", "evaluate", "main", "markdown_table", "paper_label", "rollout"]
 
 EPISODE_DECISIONS = 90
-"""Time limit of one episode [decisions] (3 s at 30 Hz, spec); bounds the rollout length."""
+"""Time limit of one episode [decisions] (3 s at 30 Hz) unless ``env.episode_length`` says otherwise."""
 KEEP_KEYS = [("next", k) for k in ("reward", "done", "terminated", "truncated", "stats")]
 
 
@@ -52,6 +52,10 @@ def paper_label(cfg: RecipeConfig) -> str:
     if cfg.env.get("proximity_reward", True) is False:
         return "PR-off"
     return str(cfg.env.get("curriculum", "C1"))
+
+
+def _episode_length(cfg: RecipeConfig, overrides: Mapping[str, Any] | None) -> int:
+    return int({**cfg.env, **(overrides or {})}.get("episode_length", EPISODE_DECISIONS))
 
 
 def load_agent(ckpt: Mapping[str, Any], device: torch.device) -> tuple[RecipeConfig, ForceGripAgent]:
@@ -74,9 +78,10 @@ def build_env(
 
 @torch.no_grad()
 def rollout(
-    env: EnvBase, agent: ForceGripAgent, episodes_per_env: int, deterministic: bool = True
+    env: EnvBase, agent: ForceGripAgent, episodes_per_env: int, episode_length: int, deterministic: bool = True
 ) -> TensorDictBase:
-    """Step all envs from a reset until each finished ``episodes_per_env`` episodes.
+    """Step all envs from a reset until each finished ``episodes_per_env`` episodes (at most
+    ``episodes_per_env * episode_length`` decisions).
 
     Returns the (N, T) ``("next", reward|done|terminated|truncated|stats)`` entries.
     """
@@ -85,7 +90,7 @@ def rollout(
     finished = torch.zeros(env.batch_size, dtype=torch.long, device=env.device)
     frames = []
     with set_exploration_type(exploration):
-        for _ in range(episodes_per_env * EPISODE_DECISIONS):
+        for _ in range(episodes_per_env * episode_length):
             td, carry = env.step_and_maybe_reset(agent.policy(td))
             frames.append(td.select(*KEEP_KEYS))
             finished += td["next", "done"].reshape(finished.shape).long()
@@ -118,7 +123,7 @@ def evaluate(
     quota = torch.full((n, 1), per_env, device=dev)
     quota[episodes - (per_env - 1) * n :] = per_env - 1
     env = build_env(cfg, ckpt, n, dev, seed, env_overrides or {})
-    data = rollout(env, agent, per_env, deterministic)["next"]
+    data = rollout(env, agent, per_env, _episode_length(cfg, env_overrides), deterministic)["next"]
     env.close()
     metrics = table2_metrics(data["stats", "force_reward"], data["stats", "proximity_reward"], data["done"], data["terminated"], quota)
     label = paper_label(cfg)
@@ -163,7 +168,7 @@ def can_squeeze(
     cfg, agent = load_agent(ckpt, dev)
     overrides = {"object_shape": "can", "trigger_levels": [float(u) for u in levels], **(env_overrides or {})}
     env = build_env(cfg, ckpt, len(levels), dev, seed, overrides)
-    data = rollout(env, agent, episodes, deterministic)["next"]
+    data = rollout(env, agent, episodes, _episode_length(cfg, overrides), deterministic)["next"]
     env.close()
     u, grip = can_squeeze_points(data["stats", "trigger"], data["stats", "grip_kgf"], data["done"], settle_steps, episodes)
     return {

@@ -82,8 +82,12 @@ __all__ = [
 
 CHECKPOINT_FORMAT = "forcegrip-ppo/1"
 CHECKPOINT_KEYS = ("format", "epoch", "agent_steps", "config", "model", "optimizer", "lr_scheduler", "curriculum", "rng")
-NEXT_OBS_KEYS = (("next", "obs"), ("next", "obs_norm"))
-"""Dropped from the stored rollout once the next-state value is computed (saves half the memory)."""
+ROLLOUT_KEYS = (
+    "obs", "obs_norm", "action", "action_log_prob", "state_value",
+    *(("next", k) for k in ("reward", "done", "terminated", "truncated", "stats", "state_value")),
+)
+"""What :func:`collect` stores per decision: policy inputs and outputs, values, and the
+transition's outcome (the next observation is dropped once its value is computed)."""
 
 
 class CheckpointError(RuntimeError):
@@ -132,9 +136,7 @@ def make_lr_scheduler(optimizer: torch.optim.Optimizer, ppo: PPOConfig, epochs: 
 def collect(env: EnvBase, agent: ForceGripAgent, td: TensorDictBase, steps: int) -> tuple[TensorDictBase, TensorDictBase]:
     """Run ``steps`` decisions from ``td`` (auto-resetting finished envs).
 
-    Returns the (N, steps) batch (observations, ``obs_norm``, action, ``action_log_prob``,
-    ``state_value`` and the ``("next", ...)`` reward, done flags, stats and ``state_value``) and the
-    observation to continue from.
+    Returns the (N, steps) batch of ``ROLLOUT_KEYS`` and the observation to continue from.
     """
     frames = []
     with set_exploration_type(ExplorationType.RANDOM):  # the actor's default is the deterministic action
@@ -143,7 +145,7 @@ def collect(env: EnvBase, agent: ForceGripAgent, td: TensorDictBase, steps: int)
             agent.critic(td)
             td, carry = env.step_and_maybe_reset(td)
             agent.value(td["next"])
-            frames.append(td.exclude(*NEXT_OBS_KEYS))
+            frames.append(td.select(*ROLLOUT_KEYS))
             td = carry
     return torch.stack(frames, dim=1), td
 

@@ -374,6 +374,13 @@ class HandSimulator:
             | int(newton.ModelFlags.BODY_PROPERTIES)
         )
 
+        # a fresh episode starts without the solver's warm start of the previous one
+        data = self.solver.mjw_data
+        for name in ("qacc_warmstart", "cqacc_warmstart", "qacc"):
+            arr = getattr(data, name, None)
+            if isinstance(arr, wp.array) and arr.ndim == 2 and arr.shape[0] == n:
+                wp.to_torch(arr).masked_fill_(m, 0.0)
+
         # forward kinematics of the reset worlds only
         self._t_art_mask.copy_(m.expand_as(self._t_art_mask))
         newton.eval_fk(self.model, self.state_0.joint_q, self.state_0.joint_qd, self.state_0, mask=self._art_mask)
