@@ -18,19 +18,7 @@ import numpy as np
 import torch
 import warp as wp
 
-
-def flexion_action(n: int, device) -> torch.Tensor:
-    from forcegrip_rl.assets import load_hand_json
-
-    flex = [bool(d["is_flexion"]) for j in load_hand_json()["joints"] for d in j["dofs"]]
-    a = torch.zeros(n, 23, device=device)
-    a[:, torch.tensor(flex)] = -0.5
-    return a
-
-
-def sync(device):
-    if torch.device(device).type == "cuda":
-        torch.cuda.synchronize()
+from benchmarks_common import flexion_action, sync
 
 
 def free_mem(device) -> float:

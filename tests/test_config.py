@@ -32,8 +32,15 @@ def test_defaults():
 def test_cli_override_types():
     cfg = apply_overrides(
         RecipeConfig(),
-        ["ppo.lr=1e-4", "ppo.num_minibatches=8", "ppo.normalize_advantage=false", "model.trunk_widths=[512, 256]",
-         "run.name=my_run", "run.wandb=online", "ppo.entropy_coeff=0"],
+        [
+            "ppo.lr=1e-4",
+            "ppo.num_minibatches=8",
+            "ppo.normalize_advantage=false",
+            "model.trunk_widths=[512, 256]",
+            "run.name=my_run",
+            "run.wandb=online",
+            "ppo.entropy_coeff=0",
+        ],
     )
     assert cfg.ppo.lr == 1e-4 and isinstance(cfg.ppo.lr, float)
     assert cfg.ppo.num_minibatches == 8
@@ -119,10 +126,15 @@ def test_device_defaults():
     cfg = RecipeConfig()
     cpu = resolve_device_defaults(cfg, torch.device("cpu"))
     cuda = resolve_device_defaults(cfg, torch.device("cuda"))
-    assert (cpu.ppo.num_envs, cpu.ppo.rollout_steps) == (DEVICE_DEFAULTS["cpu"]["num_envs"], DEVICE_DEFAULTS["cpu"]["rollout_steps"])
+    assert (cpu.ppo.num_envs, cpu.ppo.rollout_steps) == (
+        DEVICE_DEFAULTS["cpu"]["num_envs"],
+        DEVICE_DEFAULTS["cpu"]["rollout_steps"],
+    )
     assert cpu.ppo.num_envs <= 16
     assert cuda.ppo.num_envs >= 1024
-    explicit = resolve_device_defaults(apply_overrides(cfg, ["ppo.num_envs=12", "ppo.rollout_steps=2"]), torch.device("cuda"))
+    explicit = resolve_device_defaults(
+        apply_overrides(cfg, ["ppo.num_envs=12", "ppo.rollout_steps=2"]), torch.device("cuda")
+    )
     assert (explicit.ppo.num_envs, explicit.ppo.rollout_steps) == (12, 2)
     with pytest.raises(ConfigError, match="divisible"):
         resolve_device_defaults(apply_overrides(cfg, ["ppo.num_envs=3", "ppo.rollout_steps=3"]), torch.device("cpu"))

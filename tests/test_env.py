@@ -210,3 +210,26 @@ def test_bad_config_raises():
         make_env(EnvConfig(sim={"contacts_per_wrld": 3}), num_envs=1)
     with pytest.raises(ValueError, match="schedule"):
         Curriculum("C1", TriggerSignal(1 / 30), WristMotion(), schedule=(1, 2, 3))
+
+
+def test_mesh_object_for_unseen_shapes(flexion_mask):
+    """A trimesh object (here an icosphere) is simulated and sensed like the analytic sphere."""
+    import trimesh
+
+    mesh = trimesh.creation.icosphere(subdivisions=4, radius=0.03)
+    obj = dict(SPHERE, types=["mesh"], mesh=mesh)
+    env = make_env(EnvConfig(sim={"object": obj, "hold_time": 1.0}), num_envs=2)
+    td = env.reset()
+    sim = env.base_env.sim
+    assert torch.all(sim.object_type == 3)
+    c = sim.object_pos
+    expected = c * (1.0 - 0.03 / c.norm(dim=-1, keepdim=True))
+    # distance to a tessellated sphere is exact to its sagitta; the point may slide along a facet
+    torch.testing.assert_close(td["closest_dist"][:, 0], c.norm(dim=-1) - 0.03, atol=2e-4, rtol=0)
+    torch.testing.assert_close(td["closest"][:, :3], expected, atol=2e-3, rtol=0)
+    a = torch.zeros(2, 23)
+    a[:, flexion_mask] = -0.3
+    for _ in range(12):
+        td["action"] = a
+        td = env.step(td)["next"]
+    assert torch.all(td["grip_kgf"] > 0.05), td["grip_kgf"]

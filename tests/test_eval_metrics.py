@@ -54,7 +54,13 @@ def test_per_step_means_over_finished_episodes():
     fr = torch.full((3, 7, 1), 0.25)
     pr = torch.full((3, 7, 1), 0.75)
     m = table2_metrics(fr, pr, DONE.unsqueeze(-1), TERM.unsqueeze(-1))
-    assert m == {"esr": pytest.approx(0.5), "pr": pytest.approx(0.75), "fr": pytest.approx(0.25), "episodes": 6, "decisions": 13}
+    assert m == {
+        "esr": pytest.approx(0.5),
+        "pr": pytest.approx(0.75),
+        "fr": pytest.approx(0.25),
+        "episodes": 6,
+        "decisions": 13,
+    }
 
 
 def test_per_step_mean_weights_long_episodes_more():
@@ -101,8 +107,15 @@ def test_plots_write_pngs(tmp_path):
 
 
 def test_markdown_table():
-    result = {"epoch": 2400, "episodes": 1000, "label": "C1", "esr": 0.8, "pr": 0.6, "fr": 0.5,
-              "paper": {"esr": 0.813, "pr": 0.635, "fr": 0.607}}
+    result = {
+        "epoch": 2400,
+        "episodes": 1000,
+        "label": "C1",
+        "esr": 0.8,
+        "pr": 0.6,
+        "fr": 0.5,
+        "paper": {"esr": 0.813, "pr": 0.635, "fr": 0.607},
+    }
     table = markdown_table(result)
     assert "| ESR (%) | 80.00 | 81.30 |" in table
     assert "| FR | 0.500 | 0.607 |" in table

@@ -86,7 +86,9 @@ def finished_mask(done: torch.Tensor, max_episodes: int | torch.Tensor | None = 
     return keep
 
 
-def episode_success_ratio(done: torch.Tensor, terminated: torch.Tensor, max_episodes: int | torch.Tensor | None = None) -> float:
+def episode_success_ratio(
+    done: torch.Tensor, terminated: torch.Tensor, max_episodes: int | torch.Tensor | None = None
+) -> float:
     """ESR in [0, 1]: finished episodes that ended by time limit / finished episodes (NaN if none)."""
     d, term = _nt(done).bool(), _nt(terminated).bool()
     ends = d & finished_mask(d, max_episodes)
@@ -94,7 +96,9 @@ def episode_success_ratio(done: torch.Tensor, terminated: torch.Tensor, max_epis
     return float((ends & ~term).sum()) / n if n else math.nan
 
 
-def mean_over_finished(values: torch.Tensor, done: torch.Tensor, max_episodes: int | torch.Tensor | None = None) -> float:
+def mean_over_finished(
+    values: torch.Tensor, done: torch.Tensor, max_episodes: int | torch.Tensor | None = None
+) -> float:
     """Mean of ``values`` over every decision of the finished episodes (NaN if none)."""
     mask = finished_mask(done, max_episodes)
     n = int(mask.sum())
@@ -156,7 +160,9 @@ def can_squeeze_points(
     use = finished_mask(d, max_episodes) & (step_in_episode(d) >= settle_steps)
     episode = episode_index(d) + d.shape[1] * torch.arange(d.shape[0], device=d.device).unsqueeze(1)
     ids, inverse = torch.unique(episode[use], return_inverse=True)
-    count = torch.zeros(len(ids), dtype=torch.float64, device=d.device).index_add_(0, inverse, torch.ones_like(inverse, dtype=torch.float64))
+    count = torch.zeros(len(ids), dtype=torch.float64, device=d.device).index_add_(
+        0, inverse, torch.ones_like(inverse, dtype=torch.float64)
+    )
 
     def mean(x: torch.Tensor) -> torch.Tensor:
         total = torch.zeros(len(ids), dtype=torch.float64, device=d.device)

@@ -112,7 +112,7 @@ class LocalVoxelEncoder(nn.Module):
 
     def forward(self, lvs: torch.Tensor) -> torch.Tensor:
         parts = lvs.split(self.grid_sizes, dim=-1)
-        return self.proj(torch.cat([enc(p) for enc, p in zip(self.grids, parts)], dim=-1))
+        return self.proj(torch.cat([enc(p) for enc, p in zip(self.grids, parts, strict=True)], dim=-1))
 
 
 class ObservationEncoder(nn.Module):

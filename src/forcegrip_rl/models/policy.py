@@ -53,7 +53,13 @@ OBS_KEYS = {
 """Env observation keys: hand (186), object (141), gvs (9,5,10), lvs (2160), task (86); float32."""
 NORMALIZED_KEYS = {name: ("obs_norm", name) for name in ("hand", "object", "task")}
 """Keys the :class:`ObsNormalizer` writes (the voxel grids are already in [0, 1] and stay raw)."""
-NET_IN_KEYS = [NORMALIZED_KEYS["hand"], NORMALIZED_KEYS["object"], OBS_KEYS["gvs"], OBS_KEYS["lvs"], NORMALIZED_KEYS["task"]]
+NET_IN_KEYS = [
+    NORMALIZED_KEYS["hand"],
+    NORMALIZED_KEYS["object"],
+    OBS_KEYS["gvs"],
+    OBS_KEYS["lvs"],
+    NORMALIZED_KEYS["task"],
+]
 """Inputs of actor and critic, in the argument order of ``ObservationEncoder.forward``."""
 
 

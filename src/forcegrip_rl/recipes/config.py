@@ -99,11 +99,22 @@ class PPOConfig:
 
     def __post_init__(self) -> None:
         _check(self.num_envs >= 0 and self.rollout_steps >= 0, "ppo.num_envs and ppo.rollout_steps must be >= 0")
-        _check(self.update_epochs >= 1 and self.num_minibatches >= 1, "ppo.update_epochs and ppo.num_minibatches must be >= 1")
-        _check(0.0 < self.gamma <= 1.0 and 0.0 <= self.gae_lambda <= 1.0, "ppo.gamma must be in (0, 1], ppo.gae_lambda in [0, 1]")
+        _check(
+            self.update_epochs >= 1 and self.num_minibatches >= 1,
+            "ppo.update_epochs and ppo.num_minibatches must be >= 1",
+        )
+        _check(
+            0.0 < self.gamma <= 1.0 and 0.0 <= self.gae_lambda <= 1.0,
+            "ppo.gamma must be in (0, 1], ppo.gae_lambda in [0, 1]",
+        )
         _check(self.clip_epsilon > 0 and self.clip_value >= 0, "ppo.clip_epsilon must be > 0, ppo.clip_value >= 0")
-        _check(self.entropy_coeff >= 0 and self.critic_coeff >= 0, "ppo.entropy_coeff and ppo.critic_coeff must be >= 0")
-        _check(self.lr > 0 and self.adam_eps > 0 and self.max_grad_norm > 0, "ppo.lr, ppo.adam_eps and ppo.max_grad_norm must be > 0")
+        _check(
+            self.entropy_coeff >= 0 and self.critic_coeff >= 0, "ppo.entropy_coeff and ppo.critic_coeff must be >= 0"
+        )
+        _check(
+            self.lr > 0 and self.adam_eps > 0 and self.max_grad_norm > 0,
+            "ppo.lr, ppo.adam_eps and ppo.max_grad_norm must be > 0",
+        )
 
 
 @dataclass
@@ -132,9 +143,14 @@ class RunConfig:
 
     def __post_init__(self) -> None:
         _check(self.epochs >= 1 and self.checkpoint_every >= 1, "run.epochs and run.checkpoint_every must be >= 1")
-        _check(bool(self.name) and "/" not in self.name, f"run.name must be a non-empty name without '/', got {self.name!r}")
-        _check(self.device == "auto" or self.device.split(":")[0] in ("cpu", "cuda"),
-               f"run.device must be auto, cpu, cuda or cuda:N, got {self.device!r}")
+        _check(
+            bool(self.name) and "/" not in self.name,
+            f"run.name must be a non-empty name without '/', got {self.name!r}",
+        )
+        _check(
+            self.device == "auto" or self.device.split(":")[0] in ("cpu", "cuda"),
+            f"run.device must be auto, cpu, cuda or cuda:N, got {self.device!r}",
+        )
 
 
 @dataclass
@@ -200,7 +216,7 @@ def _coerce(value: Any, tp: Any, key: str) -> Any:
         elif origin is tuple and args:
             if len(value) != len(args):
                 raise ConfigError(f"{key} must have {len(args)} items, got {value!r}")
-            items = [_coerce(v, t, f"{key}[{i}]") for i, (v, t) in enumerate(zip(value, args))]
+            items = [_coerce(v, t, f"{key}[{i}]") for i, (v, t) in enumerate(zip(value, args, strict=True))]
         else:
             items = [_coerce(v, args[0] if args else Any, f"{key}[{i}]") for i, v in enumerate(value)]
         return origin(items)
@@ -233,7 +249,9 @@ def _build(cls: type, values: Mapping[str, Any], group: str) -> Any:
     valid = [f.name for f in dataclasses.fields(cls)]
     unknown = sorted(set(values) - set(valid))
     if unknown:
-        raise ConfigError(f"unknown key(s) {', '.join(f'{group}.{k}' for k in unknown)}; valid {group} keys: {', '.join(valid)}")
+        raise ConfigError(
+            f"unknown key(s) {', '.join(f'{group}.{k}' for k in unknown)}; valid {group} keys: {', '.join(valid)}"
+        )
     kwargs = {k: _coerce(v, hints[k], f"{group}.{k}") for k, v in values.items()}
     try:
         return cls(**kwargs)
@@ -358,6 +376,7 @@ def resolve_device_defaults(cfg: RecipeConfig, device: torch.device) -> RecipeCo
     batch = ppo.num_envs * ppo.rollout_steps
     if batch % ppo.num_minibatches:
         raise ConfigError(
-            f"ppo.num_envs * ppo.rollout_steps = {batch} is not divisible by ppo.num_minibatches = {ppo.num_minibatches}"
+            f"ppo.num_envs * ppo.rollout_steps = {batch} is not divisible by "
+            f"ppo.num_minibatches = {ppo.num_minibatches}"
         )
     return dataclasses.replace(cfg, ppo=ppo)

@@ -67,7 +67,12 @@ def load_agent(ckpt: Mapping[str, Any], device: torch.device) -> tuple[RecipeCon
 
 
 def build_env(
-    cfg: RecipeConfig, ckpt: Mapping[str, Any], num_envs: int, device: torch.device, seed: int, overrides: Mapping[str, Any]
+    cfg: RecipeConfig,
+    ckpt: Mapping[str, Any],
+    num_envs: int,
+    device: torch.device,
+    seed: int,
+    overrides: Mapping[str, Any],
 ) -> EnvBase:
     """The training env with ``overrides``, in the curriculum phase of the last trained epoch."""
     env = make_env({**cfg.env, **overrides}, num_envs, device, seed)
@@ -117,6 +122,7 @@ def evaluate(
     ckpt = load_checkpoint(checkpoint)
     dev = resolve_device(device)
     cfg, agent = load_agent(ckpt, dev)
+    torch.manual_seed(seed)
     n = num_envs or min(episodes, cfg.ppo.num_envs)
     per_env = math.ceil(episodes / n)
     # The first (episodes mod n) envs contribute per_env episodes, the others one fewer: exactly K.
@@ -125,7 +131,9 @@ def evaluate(
     env = build_env(cfg, ckpt, n, dev, seed, env_overrides or {})
     data = rollout(env, agent, per_env, _episode_length(cfg, env_overrides), deterministic)["next"]
     env.close()
-    metrics = table2_metrics(data["stats", "force_reward"], data["stats", "proximity_reward"], data["done"], data["terminated"], quota)
+    metrics = table2_metrics(
+        data["stats", "force_reward"], data["stats", "proximity_reward"], data["done"], data["terminated"], quota
+    )
     label = paper_label(cfg)
     return {
         "checkpoint": ckpt["path"],
@@ -145,7 +153,11 @@ def markdown_table(result: Mapping[str, Any]) -> str:
     paper = result.get("paper") or {}
     ours = f"this run (epoch {result['epoch']}, {result['episodes']} episodes)"
     lines = [f"| metric | {ours} | paper {result['label']} |", "|---|---|---|"]
-    for key, name, fmt, factor in (("esr", "ESR (%)", ".2f", 100.0), ("pr", "PR", ".3f", 1.0), ("fr", "FR", ".3f", 1.0)):
+    for key, name, fmt, factor in (
+        ("esr", "ESR (%)", ".2f", 100.0),
+        ("pr", "PR", ".3f", 1.0),
+        ("fr", "FR", ".3f", 1.0),
+    ):
         ref = format(paper[key] * factor, fmt) if key in paper else "-"
         lines.append(f"| {name} | {format(result[key] * factor, fmt)} | {ref} |")
     return "\n".join(lines) + "\n"
@@ -166,11 +178,14 @@ def can_squeeze(
     ckpt = load_checkpoint(checkpoint)
     dev = resolve_device(device)
     cfg, agent = load_agent(ckpt, dev)
+    torch.manual_seed(seed)
     overrides = {"object_shape": "can", "trigger_levels": [float(u) for u in levels], **(env_overrides or {})}
     env = build_env(cfg, ckpt, len(levels), dev, seed, overrides)
     data = rollout(env, agent, episodes, _episode_length(cfg, overrides), deterministic)["next"]
     env.close()
-    u, grip = can_squeeze_points(data["stats", "trigger"], data["stats", "grip_kgf"], data["done"], settle_steps, episodes)
+    u, grip = can_squeeze_points(
+        data["stats", "trigger"], data["stats", "grip_kgf"], data["done"], settle_steps, episodes
+    )
     return {
         "checkpoint": ckpt["path"],
         "epoch": ckpt["epoch"],
@@ -194,14 +209,26 @@ def _default_out_dir(checkpoint_path: str) -> Path:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m forcegrip_rl.recipes.evaluate", description=__doc__.split("\n")[0])
     parser.add_argument("--checkpoint", required=True, help="checkpoint file or run directory (its latest checkpoint)")
-    parser.add_argument("--episodes", type=int, default=1000,
-                        help="episodes in total (Table 2 mode) or per trigger level (--can-squeeze)")
-    parser.add_argument("--num-envs", type=int, help="parallel envs in Table 2 mode (default: min(episodes, training envs))")
+    parser.add_argument(
+        "--episodes",
+        type=int,
+        default=1000,
+        help="episodes in total (Table 2 mode) or per trigger level (--can-squeeze)",
+    )
+    parser.add_argument(
+        "--num-envs", type=int, help="parallel envs in Table 2 mode (default: min(episodes, training envs))"
+    )
     parser.add_argument("--device", default="auto", help="auto, cpu, cuda or cuda:N")
     parser.add_argument("--seed", type=int, default=12345, help="env and policy seed")
     parser.add_argument("--stochastic", action="store_true", help="sample actions instead of the deterministic policy")
-    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="env.KEY=VALUE",
-                        help="override an EnvConfig field for evaluation (TOML literal), repeatable")
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="env.KEY=VALUE",
+        help="override an EnvConfig field for evaluation (TOML literal), repeatable",
+    )
     parser.add_argument("--can-squeeze", action="store_true", help="run the can-squeeze study instead of Table 2")
     parser.add_argument("--levels", type=int, default=11, help="can squeeze: trigger levels, evenly spaced in [0, 1]")
     parser.add_argument("--settle-steps", type=int, default=30, help="can squeeze: decisions skipped per episode")
@@ -209,15 +236,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.episodes < 1 or args.levels < 2:
         parser.error("--episodes must be >= 1 and --levels >= 2")
-    torch.manual_seed(args.seed)
     try:
         if any(not o.startswith("env.") for o in args.overrides):
             raise ConfigError("evaluation overrides must be env.KEY=VALUE")
         env_overrides = apply_overrides(RecipeConfig(), args.overrides).env
-        common = {"device": args.device, "seed": args.seed, "deterministic": not args.stochastic, "env_overrides": env_overrides}
+        common = {
+            "device": args.device,
+            "seed": args.seed,
+            "deterministic": not args.stochastic,
+            "env_overrides": env_overrides,
+        }
         if args.can_squeeze:
             levels = torch.linspace(0.0, 1.0, args.levels).tolist()
-            result = can_squeeze(args.checkpoint, args.episodes, levels=levels, settle_steps=args.settle_steps, **common)
+            result = can_squeeze(
+                args.checkpoint, args.episodes, levels=levels, settle_steps=args.settle_steps, **common
+            )
         else:
             result = evaluate(args.checkpoint, args.episodes, num_envs=args.num_envs, **common)
     except (ConfigError, CheckpointError) as err:
@@ -228,10 +261,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     stem = f"{'can_squeeze' if args.can_squeeze else 'table2'}_epoch{result['epoch']:06d}"
     (out / f"{stem}.json").write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
     if args.can_squeeze:
-        png = can_squeeze_figure(torch.tensor(result["trigger"]), torch.tensor(result["grip_kgf"]), out / f"{stem}.png",
-                                 r=result["pearson_r"])
-        print(f"can squeeze: r = {result['pearson_r']:.3f} over {result['points']} episodes "
-              f"(paper {result['paper_r']}); {out / f'{stem}.json'}, {png}")
+        png = can_squeeze_figure(
+            torch.tensor(result["trigger"]),
+            torch.tensor(result["grip_kgf"]),
+            out / f"{stem}.png",
+            r=result["pearson_r"],
+        )
+        print(
+            f"can squeeze: r = {result['pearson_r']:.3f} over {result['points']} episodes "
+            f"(paper {result['paper_r']}); {out / f'{stem}.json'}, {png}"
+        )
     else:
         table = markdown_table(result)
         (out / f"{stem}.md").write_text(table, encoding="utf-8")

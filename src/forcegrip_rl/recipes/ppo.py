@@ -81,9 +81,23 @@ __all__ = [
 ]
 
 CHECKPOINT_FORMAT = "forcegrip-ppo/1"
-CHECKPOINT_KEYS = ("format", "epoch", "agent_steps", "config", "model", "optimizer", "lr_scheduler", "curriculum", "rng")
+CHECKPOINT_KEYS = (
+    "format",
+    "epoch",
+    "agent_steps",
+    "config",
+    "model",
+    "optimizer",
+    "lr_scheduler",
+    "curriculum",
+    "rng",
+)
 ROLLOUT_KEYS = (
-    "obs", "obs_norm", "action", "action_log_prob", "state_value",
+    "obs",
+    "obs_norm",
+    "action",
+    "action_log_prob",
+    "state_value",
     *(("next", k) for k in ("reward", "done", "terminated", "truncated", "stats", "state_value")),
 )
 """What :func:`collect` stores per decision: policy inputs and outputs, values, and the
@@ -121,7 +135,9 @@ def make_loss(agent: ForceGripAgent, ppo: PPOConfig) -> tuple[ClipPPOLoss, GAE]:
     return loss, gae
 
 
-def make_lr_scheduler(optimizer: torch.optim.Optimizer, ppo: PPOConfig, epochs: int) -> torch.optim.lr_scheduler.LambdaLR:
+def make_lr_scheduler(
+    optimizer: torch.optim.Optimizer, ppo: PPOConfig, epochs: int
+) -> torch.optim.lr_scheduler.LambdaLR:
     """Per-epoch learning-rate factor: constant 1, linear 1 -> 0, or cosine 1 -> 0 over ``epochs``."""
     shapes = {
         "constant": lambda e: 1.0,
@@ -133,7 +149,9 @@ def make_lr_scheduler(optimizer: torch.optim.Optimizer, ppo: PPOConfig, epochs: 
 
 # ------------------------------------------------------------------------------------ rollout
 @torch.no_grad()
-def collect(env: EnvBase, agent: ForceGripAgent, td: TensorDictBase, steps: int) -> tuple[TensorDictBase, TensorDictBase]:
+def collect(
+    env: EnvBase, agent: ForceGripAgent, td: TensorDictBase, steps: int
+) -> tuple[TensorDictBase, TensorDictBase]:
     """Run ``steps`` decisions from ``td`` (auto-resetting finished envs).
 
     Returns the (N, steps) batch of ``ROLLOUT_KEYS`` and the observation to continue from.
@@ -186,13 +204,18 @@ def gradient_step(
     loss.backward()
     grad_norm = torch.nn.utils.clip_grad_norm_(loss_module.parameters(), max_grad_norm)
     optimizer.step()
-    logs = {k: out[k].detach() for k in ("loss_objective", "loss_critic", "loss_entropy", "entropy", "clip_fraction", "kl_approx")}
+    logs = {
+        k: out[k].detach()
+        for k in ("loss_objective", "loss_critic", "loss_entropy", "entropy", "clip_fraction", "kl_approx")
+    }
     logs["explained_variance"] = out["explained_variance"].detach().mean()
     logs["grad_norm"] = grad_norm.detach()
     return logs
 
 
-def update(loss_module: ClipPPOLoss, optimizer: torch.optim.Optimizer, batch: TensorDictBase, ppo: PPOConfig) -> dict[str, float]:
+def update(
+    loss_module: ClipPPOLoss, optimizer: torch.optim.Optimizer, batch: TensorDictBase, ppo: PPOConfig
+) -> dict[str, float]:
     """``ppo.update_epochs`` shuffled passes of ``ppo.num_minibatches`` gradient steps; mean logs."""
     flat = batch.reshape(-1)
     size = flat.shape[0] // ppo.num_minibatches
@@ -354,57 +377,65 @@ def train(cfg: RecipeConfig, *, resume: str | Path | None = None, stop_at: int |
         raise ConfigError(f"{run_dir} already holds checkpoints: pass --resume {run_dir} or choose another run.name")
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "config.toml").write_text(dump_toml(cfg), encoding="utf-8")
+    start = ckpt["epoch"] if ckpt is not None else 0
+    end = min(cfg.run.epochs, stop_at) if stop_at is not None else cfg.run.epochs
+    log = CSVLog(run_dir / "log.csv", resume_epoch=start if ckpt is not None else None)
+    wandb_id = ckpt.get("wandb_id") if ckpt is not None else None
+    wandb_id = wandb_id or f"{cfg.run.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    wb = init_wandb(cfg, run_dir, wandb_id)  # before seeding: nothing it draws can shift the RNG streams
 
     random.seed(cfg.run.seed)
     np.random.seed(cfg.run.seed)
     torch.manual_seed(cfg.run.seed)
     env = make_env(cfg.env, cfg.ppo.num_envs, device, cfg.run.seed)
     if not hasattr(env, "get_rng_state"):
-        warnings.warn("env has no get_rng_state(): resume is exact only if the env draws from torch's global RNG")
+        warnings.warn(
+            "env has no get_rng_state(): resume is exact only if the env draws from torch's global RNG", stacklevel=2
+        )
     curriculum = env.curriculum
     agent = make_agent(cfg.model, device)
     loss_module, gae = make_loss(agent, cfg.ppo)
     optimizer = torch.optim.Adam(loss_module.parameters(), lr=cfg.ppo.lr, eps=cfg.ppo.adam_eps)
     scheduler = make_lr_scheduler(optimizer, cfg.ppo, cfg.run.epochs)
 
-    start, agent_steps = 0, 0
-    wandb_id = f"{cfg.run.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    agent_steps = 0
     if ckpt is not None:
         agent.load_state_dict(ckpt["model"])
         optimizer.load_state_dict(ckpt["optimizer"])
         scheduler.load_state_dict(ckpt["lr_scheduler"])
         curriculum.load_state_dict(ckpt["curriculum"])
-        start, agent_steps = ckpt["epoch"], ckpt["agent_steps"]
-        wandb_id = ckpt.get("wandb_id", wandb_id)
+        agent_steps = ckpt["agent_steps"]
         set_rng_state(ckpt["rng"], env)
         if start % cfg.run.checkpoint_every:
             warnings.warn(
                 f"resuming at epoch {start}, not a multiple of run.checkpoint_every={cfg.run.checkpoint_every}: "
-                "envs start from a fresh reset, so the run is not bit-identical to an uninterrupted one"
+                "envs start from a fresh reset, so the run is not bit-identical to an uninterrupted one",
+                stacklevel=2,
             )
-    end = min(cfg.run.epochs, stop_at) if stop_at is not None else cfg.run.epochs
-
-    log = CSVLog(run_dir / "log.csv", resume_epoch=start if ckpt is not None else None)
-    wb = init_wandb(cfg, run_dir, wandb_id)
     tracker = EpisodeTracker(cfg.ppo.num_envs, device)
     if cfg.run.progress:
-        tqdm.write(f"{run_dir}: {cfg.ppo.num_envs} envs x {cfg.ppo.rollout_steps} decisions on {device}\n"
-                   + format_parameter_counts(parameter_counts(agent)))
+        tqdm.write(
+            f"{run_dir}: {cfg.ppo.num_envs} envs x {cfg.ppo.rollout_steps} decisions on {device}\n"
+            + format_parameter_counts(parameter_counts(agent))
+        )
 
     def checkpoint(epoch: int) -> Path:
         path = ckpt_dir / f"epoch_{epoch:06d}.pt"
-        save_checkpoint(path, {
-            "format": CHECKPOINT_FORMAT,
-            "epoch": epoch,
-            "agent_steps": agent_steps,
-            "config": config_to_dict(cfg),
-            "model": agent.state_dict(),
-            "optimizer": optimizer.state_dict(),
-            "lr_scheduler": scheduler.state_dict(),
-            "curriculum": curriculum.state_dict(),
-            "rng": rng_state(env),
-            "wandb_id": wandb_id,
-        })
+        save_checkpoint(
+            path,
+            {
+                "format": CHECKPOINT_FORMAT,
+                "epoch": epoch,
+                "agent_steps": agent_steps,
+                "config": config_to_dict(cfg),
+                "model": agent.state_dict(),
+                "optimizer": optimizer.state_dict(),
+                "lr_scheduler": scheduler.state_dict(),
+                "curriculum": curriculum.state_dict(),
+                "rng": rng_state(env),
+                "wandb_id": wandb_id,
+            },
+        )
         return path
 
     last_path = Path(ckpt["path"]) if ckpt is not None else None
@@ -435,14 +466,22 @@ def train(cfg: RecipeConfig, *, resume: str | Path | None = None, stop_at: int |
         log.append(row)
         if wb is not None:
             wb.log({k: v for k, v in row.items() if not isinstance(v, str)}, step=epoch + 1)
-        bar.set_postfix(phase=row["phase"], reward=f"{row['reward']:.3f}", esr=f"{row['esr']:.2f}", sps=f"{row['sps']:.0f}")
+        bar.set_postfix(
+            phase=row["phase"], reward=f"{row['reward']:.3f}", esr=f"{row['esr']:.2f}", sps=f"{row['sps']:.0f}"
+        )
         if (epoch + 1) % cfg.run.checkpoint_every == 0 or epoch + 1 == end:
             last_path = checkpoint(epoch + 1)
     bar.close()
     if wb is not None:
         wb.finish()
     env.close()
-    return {"run_dir": str(run_dir), "checkpoint": str(last_path), "epoch": max(start, end), "agent_steps": agent_steps, "metrics": row}
+    return {
+        "run_dir": str(run_dir),
+        "checkpoint": str(last_path),
+        "epoch": max(start, end),
+        "agent_steps": agent_steps,
+        "metrics": row,
+    }
 
 
 # ------------------------------------------------------------------------------------ CLI
@@ -452,11 +491,20 @@ def build_parser() -> argparse.ArgumentParser:
         description="Train a ForceGrip grip-force policy with PPO (TorchRL).",
     )
     parser.add_argument("recipe", nargs="?", help="TOML recipe file (e.g. recipes/c1.toml); defaults if omitted")
-    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="GROUP.KEY=VALUE",
-                        help="override one config value (TOML literal), repeatable: --set ppo.lr=3e-4")
-    parser.add_argument("--resume", metavar="PATH_OR_RUN_DIR",
-                        help="continue from a checkpoint file or a run directory's latest checkpoint "
-                             "(uses the checkpoint's config; --set still applies)")
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="GROUP.KEY=VALUE",
+        help="override one config value (TOML literal), repeatable: --set ppo.lr=3e-4",
+    )
+    parser.add_argument(
+        "--resume",
+        metavar="PATH_OR_RUN_DIR",
+        help="continue from a checkpoint file or a run directory's latest checkpoint "
+        "(uses the checkpoint's config; --set still applies)",
+    )
     parser.add_argument("--stop-at", type=int, metavar="EPOCH", help="stop (with a checkpoint) after this many epochs")
     parser.add_argument("--wandb", choices=["offline", "online", "disabled"], help="shortcut for --set run.wandb=...")
     parser.add_argument("--device", help="shortcut for --set run.device=... (auto, cpu, cuda, cuda:N)")

@@ -47,6 +47,11 @@ GRAVITY = 9.81
 """Gravity magnitude [m/s^2]; 1 kgf = GRAVITY N."""
 
 
+_QUALITY_BITS = 16 | 64 | 256 | 512 | 1024 | 32
+"""MuJoCo Warp overflow bits that report solver/collision iteration limits (CCD, contact matching,
+EPA horizon, ITERATIONS, LS_ITERATIONS, HFIELD), not dropped contacts or constraints."""
+
+
 class ContactOverflowError(RuntimeError):
     """The collision pipeline or the MuJoCo solver ran out of contact/constraint buffer space."""
 
@@ -216,6 +221,9 @@ class HandSimulator:
         if not self.device.is_cpu:
             kinds.add(self.solver.ObservableKind.OVERFLOW)
         self.observables = self.solver.observables(kinds=kinds, contacts=self.contacts)
+        opt = getattr(self.solver.mjw_model, "opt", None)
+        if opt is not None and hasattr(opt, "warn_overflow"):  # counted, not printed every step
+            opt.warn_overflow = int(opt.warn_overflow) & ~_QUALITY_BITS
         self.state_0, self.state_1 = m.state(), m.state()
         self.control = m.control()
         newton.eval_fk(m, m.joint_q, m.joint_qd, self.state_0)
@@ -277,7 +285,9 @@ class HandSimulator:
         self._contact_counter = wp.to_torch(self.contacts.rigid_contact_count)
         self._max_contacts_seen = torch.zeros((), dtype=torch.int32, device=dev)
         self.overflow_count = 0
-        """Decisions (summed over checks) in which some world overflowed a contact/constraint buffer."""
+        """Worlds (summed over checks) that overflowed a contact/constraint buffer."""
+        self.iteration_limit_count = 0
+        """Worlds (summed over checks) whose solver hit its iteration or line-search limit (GPU only)."""
 
         f = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float32, device=dev)  # noqa: E731
         self.dof_lower, self.dof_upper = f(spec.dof_lower), f(spec.dof_upper)
@@ -512,8 +522,10 @@ class HandSimulator:
         Returns the number of worlds that overflowed since the last check."""
         worlds = 0
         if self._t_overflow is not None:
-            worlds = int((self._overflow_acc != 0).sum())
-            bits = int(self._overflow_acc.max())
+            capacity = self._overflow_acc & ~_QUALITY_BITS
+            worlds = int((capacity != 0).sum())
+            self.iteration_limit_count += int(((self._overflow_acc & _QUALITY_BITS) != 0).sum())
+            bits = int(capacity.max())
             self._overflow_acc.zero_()
         else:  # CPU backend: compare the live contact count with the pipeline's capacity
             peak = int(self._max_contacts_seen)

@@ -1,0 +1,19 @@
+"""Helpers shared by the benchmark scripts."""
+
+from __future__ import annotations
+
+import torch
+
+
+def flexion_action(n: int, device) -> torch.Tensor:
+    from forcegrip_rl.assets import load_hand_json
+
+    flex = [bool(d["is_flexion"]) for j in load_hand_json()["joints"] for d in j["dofs"]]
+    a = torch.zeros(n, 23, device=device)
+    a[:, torch.tensor(flex)] = -0.5
+    return a
+
+
+def sync(device):
+    if torch.device(device).type == "cuda":
+        torch.cuda.synchronize()

@@ -1,0 +1,67 @@
+"""Where an env decision's time goes: simulator step, sensors, one partial reset, full env step.
+
+    python benchmarks/profile_env.py --worlds 8192 --decisions 60
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import torch
+import warp as wp
+
+from benchmarks_common import flexion_action, sync  # noqa: F401  (same folder)
+
+
+def timed(fn, reps, device):
+    sync(device)
+    t = time.perf_counter()
+    for _ in range(reps):
+        fn()
+    sync(device)
+    return (time.perf_counter() - t) / reps * 1e3
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--worlds", type=int, default=8192)
+    p.add_argument("--decisions", type=int, default=60)
+    p.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
+    args = p.parse_args()
+    wp.config.quiet = True
+    from forcegrip_rl.envs import EnvConfig, make_env
+
+    n, dev = args.worlds, args.device
+    env = make_env(EnvConfig(curriculum="C6", termination_distance=1e3, sim={"on_overflow": "warn"}), num_envs=n, device=dev)
+    sim, base = env.base_env.sim, env.base_env
+    action = flexion_action(n, env.device)
+    td = env.reset()
+    td["action"] = action
+    for _ in range(5):
+        _, td = env.step_and_maybe_reset(td)
+        td["action"] = action
+    tr = env.transform
+    one = torch.zeros(n, dtype=torch.bool, device=env.device)
+    one[0] = True
+    r = {
+        "worlds": n,
+        "sim_step_ms": timed(lambda: sim.step(action), args.decisions, dev),
+        "voxel_sensors_ms": timed(lambda: tr[3]._write(td.clone(False)), args.decisions, dev),
+        "surface_sensors_ms": timed(lambda: tr[4]._write(td.clone(False)), args.decisions, dev),
+        "base_observe_ms": timed(base._observe, args.decisions, dev),
+        "sim_reset_one_world_ms": timed(lambda: sim.reset(one), 10, dev),
+    }
+
+    def env_step():
+        nonlocal td
+        td["action"] = action
+        _, td = env.step_and_maybe_reset(td)
+
+    r["env_step_no_resets_ms"] = timed(env_step, args.decisions, dev)
+    print(json.dumps(r), flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,150 @@
+"""PPO recipe and evaluation end to end.
+
+The CLI and checkpoint-error tests need no env. The others run the real environment
+(``forcegrip_rl.envs.make_env``) on CPU with tiny networks; they fail until that package exists.
+"""
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from forcegrip_rl.recipes.config import ConfigError, load_config
+from forcegrip_rl.recipes.evaluate import main as evaluate_main
+from forcegrip_rl.recipes.ppo import CheckpointError, find_checkpoint, load_checkpoint, main, train
+
+SMOKE = Path(__file__).resolve().parents[1] / "recipes" / "smoke.toml"
+
+
+def smoke_config(tmp_path, *overrides):
+    return load_config(SMOKE, [f"run.root={tmp_path}", "run.progress=false", *overrides])
+
+
+def read_log(run_dir):
+    with open(Path(run_dir) / "log.csv", newline="") as f:
+        return list(csv.DictReader(f))
+
+
+# ----------------------------------------------------------------------------- no env needed
+def test_cli_help():
+    out = subprocess.run([sys.executable, "-m", "forcegrip_rl.recipes.ppo", "--help"], capture_output=True, text=True)
+    assert out.returncode == 0 and "--resume" in out.stdout
+    out = subprocess.run(
+        [sys.executable, "-m", "forcegrip_rl.recipes.evaluate", "--help"], capture_output=True, text=True
+    )
+    assert out.returncode == 0 and "--can-squeeze" in out.stdout
+
+
+def test_missing_and_corrupt_checkpoints_raise_clear_errors(tmp_path, capsys):
+    with pytest.raises(CheckpointError, match="does not exist"):
+        load_checkpoint(tmp_path / "nope.pt")
+    with pytest.raises(CheckpointError, match="no checkpoint"):
+        find_checkpoint(tmp_path)
+    corrupt = tmp_path / "checkpoints" / "epoch_000001.pt"
+    corrupt.parent.mkdir()
+    corrupt.write_bytes(b"\x00not a torch file")
+    with pytest.raises(CheckpointError, match="corrupt"):
+        load_checkpoint(tmp_path)
+    foreign = tmp_path / "foreign.pt"
+    torch.save({"weights": torch.zeros(1)}, foreign)
+    with pytest.raises(CheckpointError, match="not a forcegrip-ppo"):
+        load_checkpoint(foreign)
+    assert main(["--resume", str(tmp_path / "nope")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+
+
+# ----------------------------------------------------------------------------- real env
+def test_smoke_recipe_trains_logs_and_checkpoints(tmp_path):
+    result = train(smoke_config(tmp_path))
+    run_dir = Path(result["run_dir"])
+    rows = read_log(run_dir)
+    assert [int(r["epoch"]) for r in rows] == [1, 2]
+    assert [r["phase"] for r in rows] == ["P1", "P2"]  # smoke schedule [1, 1]
+    for key in ("reward", "force_reward", "proximity_reward", "esr", "sps", "lr", "loss_objective"):
+        assert key in rows[0]
+    assert int(rows[-1]["agent_steps"]) == 2 * 4 * 8
+    ckpt = load_checkpoint(run_dir)
+    assert ckpt["epoch"] == 2 and Path(ckpt["path"]).name == "epoch_000002.pt"
+    for key in ("model", "optimizer", "lr_scheduler", "curriculum", "rng", "config"):
+        assert key in ckpt
+    assert ckpt["rng"]["env"] is not None, "env must expose get_rng_state() for exact resume"
+    assert any(k.endswith("stats.hand.mean") for k in ckpt["model"])  # normalizer is checkpointed
+    assert (run_dir / "config.toml").is_file()
+
+
+def test_resume_equals_uninterrupted(tmp_path):
+    common = ["run.epochs=4", "run.checkpoint_every=2", "env.schedule=[2, 1]"]
+    full = train(smoke_config(tmp_path, "run.name=full", *common))
+    cfg = smoke_config(tmp_path, "run.name=split", *common)
+    first = train(cfg, stop_at=2)
+    assert first["epoch"] == 2
+    resumed = train(cfg, resume=first["run_dir"])
+    a, b = load_checkpoint(full["checkpoint"]), load_checkpoint(resumed["checkpoint"])
+    assert a["epoch"] == b["epoch"] == 4 and a["agent_steps"] == b["agent_steps"]
+    for key, value in a["model"].items():
+        assert torch.equal(value, b["model"][key]), key
+    assert [r["reward"] for r in read_log(full["run_dir"])] == [r["reward"] for r in read_log(resumed["run_dir"])]
+
+
+def test_refuses_to_overwrite_a_run(tmp_path):
+    cfg = smoke_config(tmp_path, "run.epochs=1")
+    train(cfg)
+    with pytest.raises(ConfigError, match="already holds checkpoints"):
+        train(cfg)
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA: 60 CPU epochs (15k decisions) show no trend yet")
+def test_training_improves_reward(tmp_path):
+    # P1 only (constant trigger, fixed wrist), 4096 envs x 32 decisions x 30 epochs = 3.9M decisions:
+    # closing the fingers on the object raises r_p, then matching the trigger raises r_f.
+    cfg = load_config(
+        None,
+        [
+            f"run.root={tmp_path}",
+            "run.progress=false",
+            "run.device=cuda",
+            "run.wandb=disabled",
+            "run.epochs=30",
+            "run.checkpoint_every=30",
+            "env.schedule=[1000, 1000]",
+        ],
+    )
+    train(cfg)
+    rewards = [float(r["reward"]) for r in read_log(Path(tmp_path) / cfg.run.name)]
+    assert sum(rewards[-3:]) / 3 > sum(rewards[:3]) / 3 + 0.05, rewards
+
+
+def test_evaluate_cli_writes_table_and_can_squeeze(tmp_path):
+    run_dir = Path(train(smoke_config(tmp_path))["run_dir"])
+    out = tmp_path / "eval"
+    assert evaluate_main(["--checkpoint", str(run_dir), "--episodes", "3", "--device", "cpu", "--out", str(out)]) == 0
+    table = json.loads((out / "table2_epoch000002.json").read_text())
+    assert table["episodes"] == 3 and 0.0 <= table["esr"] <= 1.0 and table["label"] == "C1"
+    assert (out / "table2_epoch000002.md").read_text().startswith("| metric |")
+    assert (
+        evaluate_main(
+            [
+                "--checkpoint",
+                str(run_dir),
+                "--can-squeeze",
+                "--levels",
+                "3",
+                "--episodes",
+                "1",
+                "--settle-steps",
+                "30",
+                "--device",
+                "cpu",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
+    squeeze = json.loads((out / "can_squeeze_epoch000002.json").read_text())
+    assert squeeze["env_overrides"]["object_shape"] == "can" and squeeze["points"] <= 3
+    assert (out / "can_squeeze_epoch000002.png").is_file()
