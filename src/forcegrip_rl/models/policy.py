@@ -123,14 +123,21 @@ class RunningMeanStd(nn.Module):
         self.register_buffer("count", torch.zeros((), dtype=torch.float64))
 
     @torch.no_grad()
-    def update(self, x: torch.Tensor) -> None:
-        """Fold a batch (..., size) into the statistics (in place)."""
+    def update(self, x: torch.Tensor, reduce=None) -> None:
+        """Fold a batch (..., size) into the statistics (in place). ``reduce`` (a sum over torchrun
+        ranks) is applied to the batch's count, sum and sum of squares, so every rank folds in the
+        global batch."""
         x = x.reshape(-1, self.mean.numel()).to(torch.float64)
-        n = x.shape[0]
+        size = self.mean.numel()
+        count = torch.full((1,), float(x.shape[0]), dtype=torch.float64, device=x.device)
+        moments = torch.cat([count, x.sum(0), x.square().sum(0)])
+        if reduce is not None:
+            moments = reduce(moments)
+        n = float(moments[0])
         if n == 0:
             return
-        batch_mean = x.mean(0)
-        batch_var = x.var(0, unbiased=False)
+        batch_mean = moments[1 : 1 + size] / n
+        batch_var = (moments[1 + size :] / n - batch_mean.square()).clamp_min(0.0)
         total = self.count + n
         delta = batch_mean - self.mean
         m2 = self.var * self.count + batch_var * n + delta.square() * self.count * n / total
@@ -158,10 +165,11 @@ class ObsNormalizer(TensorDictModuleBase):
         self.out_keys = [NORMALIZED_KEYS[name] for name in sizes]
 
     @torch.no_grad()
-    def update(self, td: TensorDictBase) -> None:
-        """Fold the raw observations of ``td`` (any batch shape) into the running statistics."""
+    def update(self, td: TensorDictBase, reduce=None) -> None:
+        """Fold the raw observations of ``td`` (any batch shape) into the running statistics
+        (``reduce``: see :meth:`RunningMeanStd.update`)."""
         for name, rms in self.stats.items():
-            rms.update(td.get(OBS_KEYS[name]))
+            rms.update(td.get(OBS_KEYS[name]), reduce)
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         for name, rms in self.stats.items():

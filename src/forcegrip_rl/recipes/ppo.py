@@ -52,6 +52,7 @@ from torchrl.objectives.value import GAE
 from tqdm import tqdm
 
 from forcegrip_rl.eval.metrics import episode_success_ratio
+from forcegrip_rl.recipes import distributed
 from forcegrip_rl.models import ForceGripAgent, format_parameter_counts, make_agent, parameter_counts
 from forcegrip_rl.recipes.config import (
     ConfigError,
@@ -195,13 +196,15 @@ class EpisodeTracker:
 
 # ------------------------------------------------------------------------------------ update
 def gradient_step(
-    loss_module: ClipPPOLoss, optimizer: torch.optim.Optimizer, minibatch: TensorDictBase, max_grad_norm: float
+    loss_module: ClipPPOLoss, optimizer: torch.optim.Optimizer, minibatch: TensorDictBase, max_grad_norm: float, ddp: distributed.Distributed | None = None
 ) -> dict[str, torch.Tensor]:
     """One optimizer step on one minibatch; the only place gradients are computed and applied."""
     out = loss_module(minibatch)
     loss = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
+    if ddp is not None:  # torchrun: average over ranks before clipping, so every rank steps alike
+        ddp.average_gradients(loss_module.parameters())
     grad_norm = torch.nn.utils.clip_grad_norm_(loss_module.parameters(), max_grad_norm)
     optimizer.step()
     logs = {
@@ -214,7 +217,7 @@ def gradient_step(
 
 
 def update(
-    loss_module: ClipPPOLoss, optimizer: torch.optim.Optimizer, batch: TensorDictBase, ppo: PPOConfig
+    loss_module: ClipPPOLoss, optimizer: torch.optim.Optimizer, batch: TensorDictBase, ppo: PPOConfig, ddp: distributed.Distributed | None = None
 ) -> dict[str, float]:
     """``ppo.update_epochs`` shuffled passes of ``ppo.num_minibatches`` gradient steps; mean logs."""
     flat = batch.reshape(-1)
@@ -222,7 +225,7 @@ def update(
     logs: list[dict[str, torch.Tensor]] = []
     for _ in range(ppo.update_epochs):
         for idx in torch.randperm(flat.shape[0], device=flat.device).split(size):
-            logs.append(gradient_step(loss_module, optimizer, flat[idx], ppo.max_grad_norm))
+            logs.append(gradient_step(loss_module, optimizer, flat[idx], ppo.max_grad_norm, ddp))
     return {k: torch.stack([log[k] for log in logs]).mean().item() for k in logs[0]}
 
 
@@ -369,31 +372,37 @@ def train(cfg: RecipeConfig, *, resume: str | Path | None = None, stop_at: int |
         epoch's log row.
     """
     device = resolve_device(cfg.run.device)
+    ddp, device = distributed.setup(device)  # torchrun: this rank's process group and device
     cfg = resolve_device_defaults(cfg, device)
     ckpt = load_checkpoint(resume) if resume is not None else None
     run_dir = Path(cfg.run.root) / cfg.run.name
     ckpt_dir = run_dir / "checkpoints"
     if ckpt is None and any(ckpt_dir.glob("epoch_*.pt")):
         raise ConfigError(f"{run_dir} already holds checkpoints: pass --resume {run_dir} or choose another run.name")
-    run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / "config.toml").write_text(dump_toml(cfg), encoding="utf-8")
+    ddp.barrier()  # every rank has checked for existing checkpoints before rank 0 writes
     start = ckpt["epoch"] if ckpt is not None else 0
     end = min(cfg.run.epochs, stop_at) if stop_at is not None else cfg.run.epochs
-    log = CSVLog(run_dir / "log.csv", resume_epoch=start if ckpt is not None else None)
+    log = wb = None
     wandb_id = ckpt.get("wandb_id") if ckpt is not None else None
     wandb_id = wandb_id or f"{cfg.run.name}-{time.strftime('%Y%m%d-%H%M%S')}"
-    wb = init_wandb(cfg, run_dir, wandb_id)  # before seeding: nothing it draws can shift the RNG streams
+    if ddp.is_main:  # rank 0 alone logs and checkpoints
+        run_dir.mkdir(parents=True, exist_ok=True)
+        (run_dir / "config.toml").write_text(dump_toml(cfg), encoding="utf-8")
+        log = CSVLog(run_dir / "log.csv", resume_epoch=start if ckpt is not None else None)
+        wb = init_wandb(cfg, run_dir, wandb_id)  # before seeding: nothing it draws can shift the RNG streams
 
-    random.seed(cfg.run.seed)
-    np.random.seed(cfg.run.seed)
-    torch.manual_seed(cfg.run.seed)
-    env = make_env(cfg.env, cfg.ppo.num_envs, device, cfg.run.seed)
+    seed = cfg.run.seed + 1000 * ddp.rank  # rank-dependent env and sampling streams
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+    env = make_env(cfg.env, cfg.ppo.num_envs, device, seed)
     if not hasattr(env, "get_rng_state"):
         warnings.warn(
             "env has no get_rng_state(): resume is exact only if the env draws from torch's global RNG", stacklevel=2
         )
     curriculum = env.curriculum
     agent = make_agent(cfg.model, device)
+    ddp.broadcast_parameters(agent)  # every rank starts from rank 0's weights
     loss_module, gae = make_loss(agent, cfg.ppo)
     optimizer = torch.optim.Adam(loss_module.parameters(), lr=cfg.ppo.lr, eps=cfg.ppo.adam_eps)
     scheduler = make_lr_scheduler(optimizer, cfg.ppo, cfg.run.epochs)
@@ -405,7 +414,10 @@ def train(cfg: RecipeConfig, *, resume: str | Path | None = None, stop_at: int |
         scheduler.load_state_dict(ckpt["lr_scheduler"])
         curriculum.load_state_dict(ckpt["curriculum"])
         agent_steps = ckpt["agent_steps"]
-        set_rng_state(ckpt["rng"], env)
+        rng = ckpt["rng"]
+        if isinstance(rng, list) and len(rng) != ddp.world_size:
+            raise CheckpointError(f"checkpoint was written by {len(rng)} ranks; this job has {ddp.world_size}")
+        set_rng_state(rng[ddp.rank] if isinstance(rng, list) else rng, env)
         if start % cfg.run.checkpoint_every:
             warnings.warn(
                 f"resuming at epoch {start}, not a multiple of run.checkpoint_every={cfg.run.checkpoint_every}: "
@@ -413,7 +425,7 @@ def train(cfg: RecipeConfig, *, resume: str | Path | None = None, stop_at: int |
                 stacklevel=2,
             )
     tracker = EpisodeTracker(cfg.ppo.num_envs, device)
-    if cfg.run.progress:
+    if cfg.run.progress and ddp.is_main:
         tqdm.write(
             f"{run_dir}: {cfg.ppo.num_envs} envs x {cfg.ppo.rollout_steps} decisions on {device}\n"
             + format_parameter_counts(parameter_counts(agent))
@@ -421,6 +433,10 @@ def train(cfg: RecipeConfig, *, resume: str | Path | None = None, stop_at: int |
 
     def checkpoint(epoch: int) -> Path:
         path = ckpt_dir / f"epoch_{epoch:06d}.pt"
+        rngs = ddp.gather_objects(rng_state(env))  # each rank's streams, for exact distributed resume
+        if not ddp.is_main:
+            ddp.barrier()
+            return path
         save_checkpoint(
             path,
             {
@@ -432,16 +448,18 @@ def train(cfg: RecipeConfig, *, resume: str | Path | None = None, stop_at: int |
                 "optimizer": optimizer.state_dict(),
                 "lr_scheduler": scheduler.state_dict(),
                 "curriculum": curriculum.state_dict(),
-                "rng": rng_state(env),
+                "rng": rngs if ddp.enabled else rngs[0],
+                "world_size": ddp.world_size,
                 "wandb_id": wandb_id,
             },
         )
+        ddp.barrier()
         return path
 
     last_path = Path(ckpt["path"]) if ckpt is not None else None
     row: dict[str, Any] = {}
     td = None
-    bar = tqdm(range(start, end), initial=start, total=end, desc=cfg.run.name, disable=not cfg.run.progress)
+    bar = tqdm(range(start, end), initial=start, total=end, desc=cfg.run.name, disable=not (cfg.run.progress and ddp.is_main))
     for epoch in bar:
         t0 = time.perf_counter()
         curriculum.advance(epoch)
@@ -450,20 +468,22 @@ def train(cfg: RecipeConfig, *, resume: str | Path | None = None, stop_at: int |
             tracker.reset()
         batch, td = collect(env, agent, td, cfg.ppo.rollout_steps)
         t_collect = time.perf_counter() - t0
-        agent.normalizer.update(batch)
+        agent.normalizer.update(batch, reduce=ddp.sum if ddp.enabled else None)  # global statistics
         with torch.no_grad():
             gae(batch)
-        losses = update(loss_module, optimizer, batch, cfg.ppo)
+        losses = update(loss_module, optimizer, batch, cfg.ppo, ddp if ddp.enabled else None)
         lr = optimizer.param_groups[0]["lr"]
         scheduler.step()
-        agent_steps += batch.numel()
+        agent_steps += batch.numel() * ddp.world_size  # the global batch: every rank's envs
         elapsed = time.perf_counter() - t0
 
         row = {"epoch": epoch + 1, "agent_steps": agent_steps, "phase": curriculum.phase}
         row |= epoch_stats(batch, tracker)
         row |= losses
-        row |= {"lr": lr, "sps": batch.numel() / elapsed, "collect_sps": batch.numel() / t_collect, "epoch_s": elapsed}
-        log.append(row)
+        global_steps = batch.numel() * ddp.world_size
+        row |= {"lr": lr, "sps": global_steps / elapsed, "collect_sps": global_steps / t_collect, "epoch_s": elapsed}
+        if log is not None:
+            log.append(row)
         if wb is not None:
             wb.log({k: v for k, v in row.items() if not isinstance(v, str)}, step=epoch + 1)
         bar.set_postfix(
@@ -475,7 +495,13 @@ def train(cfg: RecipeConfig, *, resume: str | Path | None = None, stop_at: int |
     if wb is not None:
         wb.finish()
     env.close()
+    params = torch.cat([p.detach().reshape(-1).double().cpu() for p in agent.parameters()])
+    checksum = [float(params.sum()), float(params.square().sum())]
+    if ddp.enabled and len({tuple(c) for c in ddp.gather_objects(checksum)}) != 1:
+        raise RuntimeError("torchrun ranks ended with different parameters")
+    ddp.close()
     return {
+        "param_checksum": checksum,
         "run_dir": str(run_dir),
         "checkpoint": str(last_path),
         "epoch": max(start, end),
