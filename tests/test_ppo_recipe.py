@@ -97,25 +97,31 @@ def test_refuses_to_overwrite_a_run(tmp_path):
         train(cfg)
 
 
-@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA: 60 CPU epochs (15k decisions) show no trend yet")
+EASY_ENV = (
+    "env.sim={hold_time=3.0, initial_noise_deg=0.0, object={types=['sphere'], fixed_size=[0.03, 0.03, 0.03], "
+    "random_rotation=false, offset_min=[0.0, 0.0, 0.0], offset_max=[0.0, 0.0, 0.0]}}"
+)
+
+
 def test_training_improves_reward(tmp_path):
-    # P1 only (constant trigger, fixed wrist), 4096 envs x 32 decisions x 30 epochs = 3.9M decisions:
-    # closing the fingers on the object raises r_p, then matching the trigger raises r_f.
-    cfg = load_config(
-        None,
-        [
-            f"run.root={tmp_path}",
-            "run.progress=false",
-            "run.device=cuda",
-            "run.wandb=disabled",
-            "run.epochs=30",
-            "run.checkpoint_every=30",
-            "env.schedule=[1000, 1000]",
-        ],
+    """An easy, deterministic CPU setting: one held sphere, the trigger fixed at 0.1 (target 1 kgf),
+    16-decision episodes. From an open hand r_f = exp(-1) = 0.37; closing on the sphere raises it."""
+    cfg = smoke_config(
+        tmp_path,
+        "run.epochs=30",
+        "run.checkpoint_every=30",
+        "ppo.num_envs=8",
+        "ppo.rollout_steps=16",
+        "ppo.lr=1e-3",
+        "env.schedule=[1000, 1000]",
+        "env.trigger_levels=[0.1]",
+        "env.episode_length=16",
+        EASY_ENV,
     )
     train(cfg)
     rewards = [float(r["reward"]) for r in read_log(Path(tmp_path) / cfg.run.name)]
-    assert sum(rewards[-3:]) / 3 > sum(rewards[:3]) / 3 + 0.05, rewards
+    first, last = sum(rewards[:4]) / 4, sum(rewards[-4:]) / 4
+    assert last > first + 0.08, rewards
 
 
 def test_evaluate_cli_writes_table_and_can_squeeze(tmp_path):
