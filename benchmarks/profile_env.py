@@ -1,6 +1,6 @@
 """Where an env decision's time goes: simulator step, sensors, one partial reset, full env step.
 
-    python benchmarks/profile_env.py --worlds 8192 --decisions 60
+python benchmarks/profile_env.py --worlds 8192 --decisions 60
 """
 
 from __future__ import annotations
@@ -34,7 +34,9 @@ def main():
     from forcegrip_rl.envs import EnvConfig, make_env
 
     n, dev = args.worlds, args.device
-    env = make_env(EnvConfig(curriculum="C6", termination_distance=1e3, sim={"on_overflow": "warn"}), num_envs=n, device=dev)
+    env = make_env(
+        EnvConfig(curriculum="C6", termination_distance=1e3, sim={"on_overflow": "warn"}), num_envs=n, device=dev
+    )
     sim, base = env.base_env.sim, env.base_env
     action = flexion_action(n, env.device)
     td = env.reset()

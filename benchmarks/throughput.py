@@ -46,10 +46,19 @@ def bench_sim(n: int, decisions: int, device: str, warmup: int) -> dict:
     sync(device)
     dt = time.perf_counter() - t0
     overflow = sim.check_overflow() + sim.overflow_count
-    return dict(mode="sim", worlds=n, decisions=decisions, seconds=dt, setup_s=t_setup,
-                agent_steps_per_s=n * decisions / dt, physics_steps_per_s=n * decisions * sim.cfg.substeps / dt,
-                max_contacts_per_world=sim.max_contacts_seen / n, overflow_worlds=overflow,
-                mean_grip_kgf=float(sim.grip_kgf.mean()), gpu_mem_gib=mem0 - free_mem(device))
+    return dict(
+        mode="sim",
+        worlds=n,
+        decisions=decisions,
+        seconds=dt,
+        setup_s=t_setup,
+        agent_steps_per_s=n * decisions / dt,
+        physics_steps_per_s=n * decisions * sim.cfg.substeps / dt,
+        max_contacts_per_world=sim.max_contacts_seen / n,
+        overflow_worlds=overflow,
+        mean_grip_kgf=float(sim.grip_kgf.mean()),
+        gpu_mem_gib=mem0 - free_mem(device),
+    )
 
 
 def bench_env(n: int, decisions: int, device: str, warmup: int) -> dict:
@@ -73,9 +82,17 @@ def bench_env(n: int, decisions: int, device: str, warmup: int) -> dict:
         out, td = env.step_and_maybe_reset(td)
     sync(device)
     dt = time.perf_counter() - t0
-    return dict(mode="env", worlds=n, decisions=decisions, seconds=dt, setup_s=t_setup,
-                agent_steps_per_s=n * decisions / dt, physics_steps_per_s=n * decisions * 4 / dt,
-                mean_reward=float(out["next", "reward"].mean()), gpu_mem_gib=mem0 - free_mem(device))
+    return dict(
+        mode="env",
+        worlds=n,
+        decisions=decisions,
+        seconds=dt,
+        setup_s=t_setup,
+        agent_steps_per_s=n * decisions / dt,
+        physics_steps_per_s=n * decisions * 4 / dt,
+        mean_reward=float(out["next", "reward"].mean()),
+        gpu_mem_gib=mem0 - free_mem(device),
+    )
 
 
 def main():

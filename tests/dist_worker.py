@@ -22,8 +22,14 @@ resume = "--resume" in sys.argv
 here = os.path.dirname(os.path.abspath(__file__))
 cfg = load_config(
     os.path.join(here, "..", "recipes", "smoke.toml"),
-    [f"run.root={out!r}", "run.name='dist'", "run.epochs=2", "run.progress=false", "ppo.num_envs=2",
-     "ppo.rollout_steps=4"],
+    [
+        f"run.root={out!r}",
+        "run.name='dist'",
+        "run.epochs=2",
+        "run.progress=false",
+        "ppo.num_envs=2",
+        "ppo.rollout_steps=4",
+    ],
 )
 result = train(cfg, resume=os.path.join(out, "dist") if resume else None, stop_at=epochs)
 rank = int(os.environ["RANK"])

@@ -12,8 +12,13 @@ from forcegrip_rl.curriculum import Curriculum
 from forcegrip_rl.envs import EnvConfig, make_env
 from forcegrip_rl.transforms import FLAT_LAYOUT, TriggerSignal, WristMotion, force_reward, proximity_reward
 
-SPHERE = {"types": ["sphere"], "fixed_size": [0.03, 0.03, 0.03], "random_rotation": False,
-          "offset_min": [0.0, 0.0, 0.0], "offset_max": [0.0, 0.0, 0.0]}
+SPHERE = {
+    "types": ["sphere"],
+    "fixed_size": [0.03, 0.03, 0.03],
+    "random_rotation": False,
+    "offset_min": [0.0, 0.0, 0.0],
+    "offset_max": [0.0, 0.0, 0.0],
+}
 
 
 @pytest.fixture(scope="module")

@@ -371,8 +371,10 @@ def _zero_pose_body_q(spec, wrist_pose):
     pos = wrist_pose[:, None, :3] + quat_rotate(wrist_pose[:, None, 3:], spec.zero_body_pos_in_wrist)
     w, v = wrist_pose[:, None, 3:], spec.zero_body_rot_in_wrist[None]
     rot = np.concatenate(  # quaternion product w * v, xyzw
-        [w[..., 3:] * v[..., :3] + v[..., 3:] * w[..., :3] + np.cross(w[..., :3], v[..., :3]),
-         w[..., 3:] * v[..., 3:] - np.sum(w[..., :3] * v[..., :3], -1, keepdims=True)],
+        [
+            w[..., 3:] * v[..., :3] + v[..., 3:] * w[..., :3] + np.cross(w[..., :3], v[..., :3]),
+            w[..., 3:] * v[..., 3:] - np.sum(w[..., :3] * v[..., :3], -1, keepdims=True),
+        ],
         axis=-1,
     )
     return np.concatenate([pos, np.broadcast_to(rot, (n, 18, 4))], axis=2)

@@ -10,8 +10,13 @@ from forcegrip_rl.assets import load_hand_spec
 from forcegrip_rl.sim import GRAVITY, HandSimulator, ObjectConfig, SimConfig
 from forcegrip_rl.sim.rotations import quat_apply
 
-SPHERE = dict(types=("sphere",), fixed_size=(0.035, 0.035, 0.035), random_rotation=False,
-              offset_min=(0.0, 0.0, 0.0), offset_max=(0.0, 0.0, 0.0))
+SPHERE = dict(
+    types=("sphere",),
+    fixed_size=(0.035, 0.035, 0.035),
+    random_rotation=False,
+    offset_min=(0.0, 0.0, 0.0),
+    offset_max=(0.0, 0.0, 0.0),
+)
 
 
 def make(n=2, **kw):
@@ -28,12 +33,17 @@ def test_model_facts():
     np.testing.assert_allclose(sim.dof_lower.numpy(), spec.dof_lower, atol=1e-6)
     # zero-pose forward kinematics matches the spec's bone positions (1 mm)
     np.testing.assert_allclose(sim.joint_pos[0].numpy(), spec.zero_body_pos_in_wrist[1:], atol=1e-3)
-    sense = np.array([p["position_in_wrist_at_zero_m"] for p in __import__("forcegrip_rl.assets", fromlist=["x"]).load_hand_json()["sense_points"]])
+    sense = np.array(
+        [
+            p["position_in_wrist_at_zero_m"]
+            for p in __import__("forcegrip_rl.assets", fromlist=["x"]).load_hand_json()["sense_points"]
+        ]
+    )
     np.testing.assert_allclose(sim.tip_pos[0].numpy(), sense[18:], atol=1e-3)
     # no hand-hand collisions: every capsule pair is filtered
     pairs = sim.model.shape_collision_filter_pairs
     caps = sim._capsules
-    assert all((min(a, b), max(a, b)) in pairs for i, a in enumerate(caps) for b in caps[i + 1:])
+    assert all((min(a, b), max(a, b)) in pairs for i, a in enumerate(caps) for b in caps[i + 1 :])
 
 
 def test_released_object_falls_under_open_hand():
@@ -156,8 +166,14 @@ def test_bad_inputs_raise_clear_errors():
 def test_overflow_is_reported():
     from forcegrip_rl.sim import ContactOverflowError
 
-    sim = make(2, object=ObjectConfig(**SPHERE), contacts_per_world=1, overflow_check_every=1,
-               initial_pose="zero", initial_noise_deg=0.0)
+    sim = make(
+        2,
+        object=ObjectConfig(**SPHERE),
+        contacts_per_world=1,
+        overflow_check_every=1,
+        initial_pose="zero",
+        initial_noise_deg=0.0,
+    )
     a = torch.full((2, 23), -1.0)
     with pytest.raises(ContactOverflowError, match="contacts_per_world"):
         for _ in range(15):

@@ -40,14 +40,22 @@ def make_sim_config(cfg: EnvConfig, num_envs: int, device, seed: int) -> SimConf
     hand = _from_dict(HandConfig, sim.pop("hand", {}), "EnvConfig.sim.hand")
     obj = dict(sim.pop("object", {}))
     if cfg.object_shape == "can":
-        obj.update(types=("cylinder",), fixed_size=CAN_SIZE, random_rotation=False, offset_min=(0.0, 0.0, 0.0),
-                   offset_max=(0.0, 0.0, 0.0))
+        obj.update(
+            types=("cylinder",),
+            fixed_size=CAN_SIZE,
+            random_rotation=False,
+            offset_min=(0.0, 0.0, 0.0),
+            offset_max=(0.0, 0.0, 0.0),
+        )
     obj = _from_dict(ObjectConfig, obj, "EnvConfig.sim.object")
     for key in ("num_worlds", "device", "seed"):
         if key in sim:
             raise ValueError(f"EnvConfig.sim must not set {key!r}; pass it to make_env")
-    return _from_dict(SimConfig, {**sim, "num_worlds": num_envs, "device": str(device), "seed": seed,
-                                  "hand": hand, "object": obj}, "EnvConfig.sim")
+    return _from_dict(
+        SimConfig,
+        {**sim, "num_worlds": num_envs, "device": str(device), "seed": seed, "hand": hand, "object": obj},
+        "EnvConfig.sim",
+    )
 
 
 def make_env(cfg: EnvConfig | None = None, num_envs: int = 4, device="cpu", seed: int = 0) -> TransformedEnv:

@@ -196,7 +196,11 @@ class EpisodeTracker:
 
 # ------------------------------------------------------------------------------------ update
 def gradient_step(
-    loss_module: ClipPPOLoss, optimizer: torch.optim.Optimizer, minibatch: TensorDictBase, max_grad_norm: float, ddp: distributed.Distributed | None = None
+    loss_module: ClipPPOLoss,
+    optimizer: torch.optim.Optimizer,
+    minibatch: TensorDictBase,
+    max_grad_norm: float,
+    ddp: distributed.Distributed | None = None,
 ) -> dict[str, torch.Tensor]:
     """One optimizer step on one minibatch; the only place gradients are computed and applied."""
     out = loss_module(minibatch)
@@ -217,7 +221,11 @@ def gradient_step(
 
 
 def update(
-    loss_module: ClipPPOLoss, optimizer: torch.optim.Optimizer, batch: TensorDictBase, ppo: PPOConfig, ddp: distributed.Distributed | None = None
+    loss_module: ClipPPOLoss,
+    optimizer: torch.optim.Optimizer,
+    batch: TensorDictBase,
+    ppo: PPOConfig,
+    ddp: distributed.Distributed | None = None,
 ) -> dict[str, float]:
     """``ppo.update_epochs`` shuffled passes of ``ppo.num_minibatches`` gradient steps; mean logs."""
     flat = batch.reshape(-1)
@@ -459,7 +467,9 @@ def train(cfg: RecipeConfig, *, resume: str | Path | None = None, stop_at: int |
     last_path = Path(ckpt["path"]) if ckpt is not None else None
     row: dict[str, Any] = {}
     td = None
-    bar = tqdm(range(start, end), initial=start, total=end, desc=cfg.run.name, disable=not (cfg.run.progress and ddp.is_main))
+    bar = tqdm(
+        range(start, end), initial=start, total=end, desc=cfg.run.name, disable=not (cfg.run.progress and ddp.is_main)
+    )
     for epoch in bar:
         t0 = time.perf_counter()
         curriculum.advance(epoch)

@@ -219,9 +219,7 @@ def ellipsoid_surface(p: wp.vec3, axes: wp.vec3):
             if z[i] > zero:
                 x[i] = r[i] * y[i] / (s + r[i])
 
-    q = wp.vec3(
-        _sign(p[0]) * wp.float32(x[0]), _sign(p[1]) * wp.float32(x[1]), _sign(p[2]) * wp.float32(x[2])
-    )
+    q = wp.vec3(_sign(p[0]) * wp.float32(x[0]), _sign(p[1]) * wp.float32(x[1]), _sign(p[2]) * wp.float32(x[2]))
     grad = wp.vec3(q[0] / (axes[0] * axes[0]), q[1] / (axes[1] * axes[1]), q[2] / (axes[2] * axes[2]))
     d = wp.float32(wp.length(x - y))
     return _surface_point(q, wp.normalize(grad), wp.where(g0 < wp.float64(0.0), -d, d))

@@ -134,9 +134,7 @@ class ObjectGeometry:
     @classmethod
     def from_torch(cls, obj_type: torch.Tensor, size: torch.Tensor, pose: torch.Tensor, mesh_id: int = 0):
         """Zero-copy views of (N,) int32, (N, 3) float32 [m] and (N, 7) float32 (p, q xyzw) tensors."""
-        return cls(
-            _as_warp(obj_type, wp.int32), _as_warp(size, wp.vec3), _as_warp(pose, wp.transform), mesh_id
-        )
+        return cls(_as_warp(obj_type, wp.int32), _as_warp(size, wp.vec3), _as_warp(pose, wp.transform), mesh_id)
 
 
 class ClosestPointSensor:
@@ -156,9 +154,7 @@ class ClosestPointSensor:
         dist: (N, P) float32, distance to the object [m], 0 inside.
     """
 
-    def __init__(
-        self, point_body, point_offset, num_worlds: int, device="cpu", max_dist: float = MESH_MAX_DIST
-    ):
+    def __init__(self, point_body, point_offset, num_worlds: int, device="cpu", max_dist: float = MESH_MAX_DIST):
         self.device = wp.get_device(device)
         self.max_dist = float(max_dist)
         num_points = len(point_offset)

@@ -4,4 +4,12 @@ from forcegrip_rl.sim.hand import HandConfig
 from forcegrip_rl.sim.objects import OBJECT_TYPES, ObjectConfig
 from forcegrip_rl.sim.simulator import GRAVITY, ContactOverflowError, HandSimulator, SimConfig
 
-__all__ = ["GRAVITY", "OBJECT_TYPES", "ContactOverflowError", "HandConfig", "HandSimulator", "ObjectConfig", "SimConfig"]
+__all__ = [
+    "GRAVITY",
+    "OBJECT_TYPES",
+    "ContactOverflowError",
+    "HandConfig",
+    "HandSimulator",
+    "ObjectConfig",
+    "SimConfig",
+]

@@ -104,15 +104,16 @@ def _variant_builder(kind: str, cfg: ObjectConfig) -> newton.ModelBuilder:
     return b
 
 
-def add_object(builder: newton.ModelBuilder, cfg: ObjectConfig) -> tuple[int, int, int]:
-    """Add the object body (free joint, variants for every type in :data:`OBJECT_TYPES` that ``cfg``
-    can draw) to ``builder``'s current world. Returns (body, joint, collider shape row)."""
+def add_object(builder: newton.ModelBuilder, cfg: ObjectConfig) -> tuple[int, int, int, tuple[str, ...]]:
+    """Add the object body (free joint, one variant per primitive type, plus the mesh if ``cfg`` has
+    one) to ``builder``'s current world. Returns (body, joint, collider shape row, variant names in
+    variant-index order)."""
     body = builder.add_body(xform=wp.transform(wp.vec3(0.0, 0.0, -10.0), wp.quat_identity()), label="object")
     joint = builder.joint_count - 1  # add_body adds the free joint
     kinds = [k for k in OBJECT_TYPES if k != "mesh" or cfg.mesh is not None]
     first_shape = builder.shape_count
     builder.add_body_variants(body, [_variant_builder(k, cfg) for k in kinds], labels=kinds)
-    return body, joint, first_shape
+    return body, joint, first_shape, tuple(kinds)
 
 
 def random_quaternions(n: int, generator: torch.Generator, device) -> torch.Tensor:
@@ -178,8 +179,10 @@ def sample_objects(
         quat = torch.tensor([0.0, 0.0, 0.0, 1.0], device=device).repeat(n, 1)
     omin = torch.tensor(cfg.offset_min, device=device)
     omax = torch.tensor(cfg.offset_max, device=device)
-    pos = torch.tensor(cfg.base_position, device=device) + omin + (omax - omin) * torch.rand(
-        n, 3, generator=generator, device=device
+    pos = (
+        torch.tensor(cfg.base_position, device=device)
+        + omin
+        + (omax - omin) * torch.rand(n, 3, generator=generator, device=device)
     )
     up = torch.tensor([0.0, 1.0, 0.0], device=device)
     top = pos[:, 1] + support_extent(obj_type, size, quat, up)
@@ -195,4 +198,3 @@ def collision_bounds(obj_type: torch.Tensor, size: torch.Tensor) -> tuple[torch.
     cyl = size[:, 0] + size[:, 2]
     radius = torch.where(obj_type == 0, ell, torch.where(obj_type == 2, cyl, box))
     return radius, size.clone()
-

@@ -181,7 +181,7 @@ class HandSimulator:
         world = newton.ModelBuilder(gravity=(0.0, 0.0, -GRAVITY))
         world.rigid_gap = cfg.rigid_gap
         hand = add_hand(world, self.spec, cfg.hand)
-        obj_body, obj_joint, obj_shape = add_object(world, cfg.object)
+        obj_body, obj_joint, obj_shape, variants = add_object(world, cfg.object)
         builder = newton.ModelBuilder(gravity=(0.0, 0.0, -GRAVITY))
         builder.rigid_gap = cfg.rigid_gap
         builder.replicate(world, n)
@@ -200,7 +200,7 @@ class HandSimulator:
         self._finger_dof = qd_start[hand.finger_joints[0]]
         self._obj_shape = obj_shape
         self._capsules = hand.capsule_shapes
-        self._variant_of_type = {k: i for i, k in enumerate(k for k in OBJECT_TYPES if k != "mesh" or cfg.object.mesh is not None)}
+        self._variant_of_type = {k: i for i, k in enumerate(variants)}
 
         self.solver = newton.solvers.SolverMuJoCo(
             m,
@@ -256,8 +256,12 @@ class HandSimulator:
                 st.body_qd.reshape((n, B)),
             )
         # torch views of Newton's arrays
-        self._t_target = wp.to_torch(self.control.joint_target_q).view(n, C)[:, self._finger_coord : self._finger_coord + 23]
-        self._t_target_qd = wp.to_torch(self.control.joint_target_qd).view(n, D)[:, self._finger_dof : self._finger_dof + 23]
+        self._t_target = wp.to_torch(self.control.joint_target_q).view(n, C)[
+            :, self._finger_coord : self._finger_coord + 23
+        ]
+        self._t_target_qd = wp.to_torch(self.control.joint_target_qd).view(n, D)[
+            :, self._finger_dof : self._finger_dof + 23
+        ]
         self._t_hold_left = wp.to_torch(self._hold_left)
         self._t_hold_pose = wp.to_torch(self._hold_pose)
         self._t_force_sum = wp.to_torch(self._force_sum)
@@ -272,9 +276,7 @@ class HandSimulator:
         self._t_com = wp.to_torch(self.model.body_com).view(n, B, 3)
         self._variant = wp.zeros(n, dtype=wp.int32, device=wd)
         self._t_variant = wp.to_torch(self._variant)
-        self._variant_bodies = wp.array(
-            np.arange(n, dtype=np.int32) * B + self._obj_body, dtype=wp.int32, device=wd
-        )
+        self._variant_bodies = wp.array(np.arange(n, dtype=np.int32) * B + self._obj_body, dtype=wp.int32, device=wd)
         self._art_mask = wp.zeros(self.model.articulation_count, dtype=wp.bool, device=wd)
         self._t_art_mask = wp.to_torch(self._art_mask).view(n, -1)
         if self.observables.overflow is not None:
@@ -347,8 +349,12 @@ class HandSimulator:
 
         jq, jqd, _, _ = self._torch_state(self.state_0)
         wrist_p = torch.zeros(n, 3, device=dev)
-        jq[:, self._wrist_coord : self._wrist_coord + 3] = torch.where(m, wrist_p, jq[:, self._wrist_coord : self._wrist_coord + 3])
-        jq[:, self._wrist_coord + 3 : self._wrist_coord + 7] = torch.where(m, wrist_q, jq[:, self._wrist_coord + 3 : self._wrist_coord + 7])
+        jq[:, self._wrist_coord : self._wrist_coord + 3] = torch.where(
+            m, wrist_p, jq[:, self._wrist_coord : self._wrist_coord + 3]
+        )
+        jq[:, self._wrist_coord + 3 : self._wrist_coord + 7] = torch.where(
+            m, wrist_q, jq[:, self._wrist_coord + 3 : self._wrist_coord + 7]
+        )
         fc = self._finger_coord
         jq[:, fc : fc + 23] = torch.where(m, dof0, jq[:, fc : fc + 23])
         obj_pw = wrist_p + quat_apply(wrist_q, pos)
@@ -360,7 +366,9 @@ class HandSimulator:
         self._t_target.copy_(torch.where(m, dof0, self._t_target))
         self._t_target_qd.masked_fill_(m, 0.0)
         self._t_hold_pose.copy_(torch.where(m, torch.cat([obj_pw, obj_qw], -1), self._t_hold_pose))
-        self._t_hold_left.copy_(torch.where(mask, torch.full_like(self._t_hold_left, self.hold_steps), self._t_hold_left))
+        self._t_hold_left.copy_(
+            torch.where(mask, torch.full_like(self._t_hold_left, self.hold_steps), self._t_hold_left)
+        )
 
         # object variant, size, mass properties
         variant_ids = torch.tensor(
@@ -404,7 +412,9 @@ class HandSimulator:
         """Write per-world object size, broad-phase bounds and mass properties (masked worlds)."""
         t, size, m = self.object_type, self.object_size, mask[:, None]
         r = self._obj_shape
-        newton_scale = torch.where((t == 2)[:, None], torch.stack([size[:, 0], size[:, 2], torch.zeros_like(size[:, 0])], -1), size)
+        newton_scale = torch.where(
+            (t == 2)[:, None], torch.stack([size[:, 0], size[:, 2], torch.zeros_like(size[:, 0])], -1), size
+        )
         newton_scale = torch.where((t == 3)[:, None], torch.ones_like(size), newton_scale)
         radius, half = collision_bounds(t, size)
         self._t_shape_scale[:, r] = torch.where(m, newton_scale, self._t_shape_scale[:, r])
@@ -415,9 +425,13 @@ class HandSimulator:
         mass = self.cfg.object.mass
         inertia = object_inertia(t, size, mass, self._mesh_inertia)
         self._t_mass[:, b] = torch.where(mask, torch.full_like(self._t_mass[:, b], mass), self._t_mass[:, b])
-        self._t_inv_mass[:, b] = torch.where(mask, torch.full_like(self._t_mass[:, b], 1.0 / mass), self._t_inv_mass[:, b])
+        self._t_inv_mass[:, b] = torch.where(
+            mask, torch.full_like(self._t_mass[:, b], 1.0 / mass), self._t_inv_mass[:, b]
+        )
         self._t_inertia[:, b] = torch.where(m[:, :, None], torch.diag_embed(inertia), self._t_inertia[:, b])
-        self._t_inv_inertia[:, b] = torch.where(m[:, :, None], torch.diag_embed(1.0 / inertia), self._t_inv_inertia[:, b])
+        self._t_inv_inertia[:, b] = torch.where(
+            m[:, :, None], torch.diag_embed(1.0 / inertia), self._t_inv_inertia[:, b]
+        )
         self._t_com[:, b] = torch.where(m, torch.zeros_like(size), self._t_com[:, b])
 
     def _hold_wrist(self) -> None:
@@ -458,7 +472,9 @@ class HandSimulator:
                     self._physics_steps()
                 self._graph = cap.graph
             except Exception as e:  # a step path that cannot be captured still runs, slower
-                warnings.warn(f"CUDA graph capture failed ({e!r}); stepping without a graph", RuntimeWarning, stacklevel=2)
+                warnings.warn(
+                    f"CUDA graph capture failed ({e!r}); stepping without a graph", RuntimeWarning, stacklevel=2
+                )
                 self.cfg.cuda_graph = False
         if self._graph is not None:
             wp.capture_launch(self._graph)
@@ -474,16 +490,29 @@ class HandSimulator:
                 kernels.drive_roots,
                 dim=self.num_worlds,
                 inputs=[
-                    s, self._wrist_pos, self._wrist_rot, self._wrist_v, self._wrist_w,
-                    self._hold_left, self._hold_pose,
-                    self._wrist_coord, self._wrist_dof, self._obj_coord, self._obj_dof, self._obj_body,
-                    jq, jqd, bq, bqd,
+                    s,
+                    self._wrist_pos,
+                    self._wrist_rot,
+                    self._wrist_v,
+                    self._wrist_w,
+                    self._hold_left,
+                    self._hold_pose,
+                    self._wrist_coord,
+                    self._wrist_dof,
+                    self._obj_coord,
+                    self._obj_dof,
+                    self._obj_body,
+                    jq,
+                    jqd,
+                    bq,
+                    bqd,
                 ],
                 device=self.device,
             )
             self.pipeline.collide(self.state_0, self.contacts)
-            self.solver.step(self.state_0, self.state_1, self.control, self.contacts, cfg.physics_dt,
-                             observables=self.observables)
+            self.solver.step(
+                self.state_0, self.state_1, self.control, self.contacts, cfg.physics_dt, observables=self.observables
+            )
             self.sensor.update(self.state_1, self.contacts, observables=self.observables)
             wp.launch(
                 kernels.accumulate_forces,
@@ -571,7 +600,9 @@ class HandSimulator:
         self.object_pos_w, self.object_quat_w = ob[:, :3], ob[:, 3:]
         self.object_pos = quat_apply_inv(wrist_q, ob[:, :3] - wrist_p)
         self.object_quat = quat_mul(torch.cat([-wrist_q[:, :3], wrist_q[:, 3:]], -1), ob[:, 3:])
-        self.gravity_dir = quat_apply_inv(wrist_q, torch.tensor([0.0, 0.0, -GRAVITY], device=self.torch_device).expand(self.num_worlds, 3))
+        self.gravity_dir = quat_apply_inv(
+            wrist_q, torch.tensor([0.0, 0.0, -GRAVITY], device=self.torch_device).expand(self.num_worlds, 3)
+        )
         f = quat_apply_inv(wq, self._t_force_sum / cfg.substeps)
         mag = f.norm(dim=-1, keepdim=True)
         f = f * torch.clamp(cfg.force_cap / mag.clamp_min(1e-12), max=1.0)

@@ -60,5 +60,7 @@ class FlatObservation(Transform):
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         n = observation_spec.shape
         total = sum(s for _, s, _ in FLAT_LAYOUT)
-        observation_spec["observation_flat"] = Unbounded(shape=(*n, total), dtype=torch.float32, device=observation_spec.device)
+        observation_spec["observation_flat"] = Unbounded(
+            shape=(*n, total), dtype=torch.float32, device=observation_spec.device
+        )
         return observation_spec

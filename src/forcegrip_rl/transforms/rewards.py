@@ -56,7 +56,9 @@ class ForceReward(_RewardTerm):
         self.f_max, self.coef = float(f_max), float(coef)
 
     def _step(self, tensordict, next_tensordict):
-        r, target = force_reward(next_tensordict.get("grip_kgf"), tensordict.get("trigger_history"), self.f_max, self.coef)
+        r, target = force_reward(
+            next_tensordict.get("grip_kgf"), tensordict.get("trigger_history"), self.f_max, self.coef
+        )
         next_tensordict.set(("stats", "target_kgf"), target)
         next_tensordict.set(("stats", "grip_kgf"), next_tensordict.get("grip_kgf").clone())
         next_tensordict.set(("stats", "trigger"), tensordict.get("trigger").clone())

@@ -45,7 +45,9 @@ class VoxelSensors(_SimSensor):
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         n, dev = observation_spec.shape, observation_spec.device
-        observation_spec[("obs", "gvs")] = Bounded(0.0, 1.0, shape=(*n, *self.gvs_shape), dtype=torch.float32, device=dev)
+        observation_spec[("obs", "gvs")] = Bounded(
+            0.0, 1.0, shape=(*n, *self.gvs_shape), dtype=torch.float32, device=dev
+        )
         observation_spec[("obs", "lvs")] = Bounded(
             0.0, 1.0, shape=(*n, self.lvs.occupancy.shape[1]), dtype=torch.float32, device=dev
         )

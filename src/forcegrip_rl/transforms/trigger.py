@@ -107,9 +107,10 @@ class TriggerSignal(Transform):
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         n = observation_spec.shape
-        observation_spec["trigger"] = Bounded(0.0, 1.0, shape=(*n, 1), dtype=torch.float32, device=observation_spec.device)
+        observation_spec["trigger"] = Bounded(
+            0.0, 1.0, shape=(*n, 1), dtype=torch.float32, device=observation_spec.device
+        )
         return observation_spec
-
 
 
 class TriggerHistory(Transform):
