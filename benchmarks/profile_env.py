@@ -15,13 +15,15 @@ import warp as wp
 from benchmarks_common import flexion_action, sync  # noqa: F401  (same folder)
 
 
-def timed(fn, reps, device):
+def timed(fn, reps, device, name=""):
     sync(device)
     t = time.perf_counter()
     for _ in range(reps):
         fn()
     sync(device)
-    return (time.perf_counter() - t) / reps * 1e3
+    ms = (time.perf_counter() - t) / reps * 1e3
+    print(f"{name}: {ms:.2f} ms", flush=True)
+    return ms
 
 
 def main():
@@ -49,11 +51,11 @@ def main():
     one[0] = True
     r = {
         "worlds": n,
-        "sim_step_ms": timed(lambda: sim.step(action), args.decisions, dev),
-        "voxel_sensors_ms": timed(lambda: tr[3]._write(td.clone(False)), args.decisions, dev),
-        "surface_sensors_ms": timed(lambda: tr[4]._write(td.clone(False)), args.decisions, dev),
-        "base_observe_ms": timed(base._observe, args.decisions, dev),
-        "sim_reset_one_world_ms": timed(lambda: sim.reset(one), 10, dev),
+        "sim_step_ms": timed(lambda: sim.step(action), args.decisions, dev, "sim_step"),
+        "voxel_sensors_ms": timed(lambda: tr[3]._write(td.clone(False)), args.decisions, dev, "voxel"),
+        "surface_sensors_ms": timed(lambda: tr[4]._write(td.clone(False)), args.decisions, dev, "surface"),
+        "base_observe_ms": timed(base._observe, args.decisions, dev, "observe"),
+        "sim_reset_one_world_ms": timed(lambda: sim.reset(one), 10, dev, "reset_one"),
     }
 
     def env_step():
@@ -61,7 +63,7 @@ def main():
         td["action"] = action
         _, td = env.step_and_maybe_reset(td)
 
-    r["env_step_no_resets_ms"] = timed(env_step, args.decisions, dev)
+    r["env_step_no_resets_ms"] = timed(env_step, args.decisions, dev, "env_step_no_resets")
     print(json.dumps(r), flush=True)
 
 
