@@ -51,7 +51,7 @@ def test_released_object_falls_under_open_hand():
     z0 = sim.object_pos_w[:, 2].clone()
     for _ in range(15):  # 0.5 s hold
         sim.step(torch.zeros(2, 23))
-    assert torch.allclose(sim.object_pos_w[:, 2], z0, atol=1e-5), "object must be held during hold_time"
+    assert torch.allclose(sim.object_pos_w[:, 2], z0, atol=5e-4), "object must be held during hold_time"
     for _ in range(9):  # 0.3 s free fall: 0.5 g t^2 = 0.44 m
         sim.step(torch.zeros(2, 23))
     drop = z0 - sim.object_pos_w[:, 2]
@@ -178,3 +178,20 @@ def test_overflow_is_reported():
     with pytest.raises(ContactOverflowError, match="contacts_per_world"):
         for _ in range(15):
             sim.step(a)
+
+
+def test_diverged_world_is_flagged_and_recovers_at_reset():
+    """A non-finite physics state is detected per world, warned about, and cleared by a reset."""
+    sim = make(2)
+    sim.step(torch.zeros(2, 23))
+    jq = sim._torch_state(sim.state_0)[0]
+    jq[1, sim._finger_coord + 6] = float("nan")  # corrupt a finger joint of world 1
+    sim.step(torch.zeros(2, 23))
+    assert sim.diverged.tolist() == [False, True]
+    with pytest.warns(RuntimeWarning, match="non-finite"):
+        sim.check_overflow()
+    sim.reset(torch.tensor([False, True]))
+    assert not bool(sim.diverged.any())
+    for _ in range(3):
+        sim.step(torch.zeros(2, 23))
+    assert torch.isfinite(sim._torch_state(sim.state_0)[0]).all()

@@ -14,7 +14,8 @@ Keys written by the base env (wrist frame, SI units, float32):
     "object_drift" (N, 1): distance of the object from its spawn position, wrist frame [m].
     "held" (N, 1) bool: the object is still held kinematic.
     "reward" (N, 1): 0 here; reward transforms add their terms.
-    "terminated": object_drift > termination_distance (never while held).
+    "terminated": object_drift > termination_distance (never while held), or a world whose physics
+        state became non-finite (its observations read 0; its reset restores it).
 Action: "action" (N, 23) in [-1, 1], the change of each DoF target as a fraction of max_delta_deg.
 """
 
@@ -114,15 +115,16 @@ class ForceGripEnv(EnvBase):
         )
         drift = (s.object_pos - s.object_spawn_pos).norm(dim=-1, keepdim=True)
         held = s.held[:, None]
-        terminated = (drift > self.termination_distance) & ~held
+        # a diverged (non-finite) world also ends its episode; its reset restores a finite state
+        terminated = ((drift > self.termination_distance) & ~held) | s.diverged[:, None]
         return TensorDict(
             {
-                ("obs", "hand"): hand,
-                "gravity": s.gravity_dir.clone(),
-                "contact_force": s.contact_force.reshape(n, 57),
-                "grip_kgf": s.grip_kgf[:, None],
+                ("obs", "hand"): torch.nan_to_num(hand, nan=0.0, posinf=0.0, neginf=0.0),
+                "gravity": torch.nan_to_num(s.gravity_dir, nan=0.0),
+                "contact_force": torch.nan_to_num(s.contact_force.reshape(n, 57), nan=0.0),
+                "grip_kgf": torch.nan_to_num(s.grip_kgf[:, None], nan=0.0),
                 "prev_action": s.last_delta.clone(),
-                "object_drift": drift,
+                "object_drift": torch.nan_to_num(drift, nan=0.0),
                 "held": held,
                 "terminated": terminated,
                 "done": terminated.clone(),

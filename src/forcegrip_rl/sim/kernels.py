@@ -26,13 +26,30 @@ def drive_roots(
     object_coord: int,
     object_dof: int,
     object_body: int,
+    object_weld: int,
+    mj_object_body: int,
+    mj_object_dof: int,
+    hold_mass_scale: float,
+    object_mass: wp.array(dtype=wp.float32),
+    object_inertia: wp.array(dtype=wp.vec3),
+    eq_active: wp.array2d(dtype=wp.bool),
+    mj_body_mass: wp.array2d(dtype=wp.float32),
+    mj_body_inertia: wp.array2d(dtype=wp.vec3),
+    mj_body_invweight: wp.array2d(dtype=wp.vec2),
+    mj_dof_invweight: wp.array2d(dtype=wp.float32),
     joint_q: wp.array2d(dtype=wp.float32),
     joint_qd: wp.array2d(dtype=wp.float32),
     body_q: wp.array2d(dtype=wp.transform),
     body_qd: wp.array2d(dtype=wp.spatial_vector),
+    body_f: wp.array2d(dtype=wp.spatial_vector),
+    gravity: wp.vec3,
 ):
     """Pose the kinematic wrist at this physics step's prescribed pose/velocity (world frame) and hold
-    the object at its hold pose (zero velocity) while its hold timer [physics steps] runs."""
+    the object while its hold timer [physics steps] runs: pose reset to the hold pose with zero
+    velocity, its weld equality ``object_weld`` active, and its MuJoCo mass, inertia and inverse
+    weights scaled by ``hold_mass_scale`` (so fingers cannot push it, as a kinematic body) and its
+    weight cancelled by an external force (world frame, N). Once the
+    timer is over the weld is off and the object's own mass properties (kg, kg m^2) are back."""
     w = wp.tid()
     p = wrist_pos[w, substep]
     q = wrist_rot[w, substep]
@@ -46,7 +63,22 @@ def drive_roots(
         joint_q[w, wrist_coord + 3 + i] = q[i]
     body_q[w, 0] = wp.transform(p, q)
     body_qd[w, 0] = wp.spatial_vector(v, om)
-    if hold_left[w] > 0:
+    held = hold_left[w] > 0
+    eq_active[w, object_weld] = held
+    scale = float(1.0)
+    if held:
+        scale = hold_mass_scale
+    m = object_mass[w] * scale
+    inertia = object_inertia[w] * scale
+    mj_body_mass[w, mj_object_body] = m
+    mj_body_inertia[w, mj_object_body] = inertia
+    rot = (1.0 / inertia[0] + 1.0 / inertia[1] + 1.0 / inertia[2]) / 3.0
+    mj_body_invweight[w, mj_object_body] = wp.vec2(1.0 / m, rot)
+    for i in range(3):
+        mj_dof_invweight[w, mj_object_dof + i] = 1.0 / m
+        mj_dof_invweight[w, mj_object_dof + 3 + i] = rot
+    body_f[w, object_body] = wp.spatial_vector(-m * gravity * wp.where(held, 1.0, 0.0), wp.vec3())
+    if held:
         hold_left[w] = hold_left[w] - 1
         x = hold_pose[w]
         hp = wp.transform_get_translation(x)

@@ -103,6 +103,9 @@ class SimConfig:
     """Check the (accumulated) overflow flags every this many decisions (a host sync)."""
     check_actions: bool = True
     """Reject non-finite actions with a ValueError (a host sync per decision)."""
+    hold_mass_scale: float = 100.0
+    """While held, the object's MuJoCo mass and inertia are this many times its own (and its weld is
+    on), so it behaves as a kinematic body without a model notification per hold and release."""
     cuda_graph: bool = True
     """Capture the decision's physics steps in a CUDA graph (CUDA only)."""
     hand: HandConfig = field(default_factory=HandConfig)
@@ -224,6 +227,12 @@ class HandSimulator:
         opt = getattr(self.solver.mjw_model, "opt", None)
         if opt is not None and hasattr(opt, "warn_overflow"):  # counted, not printed every step
             opt.warn_overflow = int(opt.warn_overflow) & ~_QUALITY_BITS
+        # The object is held by its (otherwise inactive) kinematic-root weld, switched per world by
+        # the step kernel: no model notification, so holds and releases cost nothing extra.
+        welds = self.solver._kinematic_weld_body
+        if welds is None or not np.any(welds[0] == obj_body):
+            raise RuntimeError("SolverMuJoCo built no weld for the object root (needs kinematic_switchable_roots)")
+        self._obj_weld = int(self.solver._kinematic_weld_eq.numpy()[int(np.flatnonzero(welds[0] == obj_body)[0])])
         self.state_0, self.state_1 = m.state(), m.state()
         self.control = m.control()
         newton.eval_fk(m, m.joint_q, m.joint_qd, self.state_0)
@@ -254,6 +263,7 @@ class HandSimulator:
                 st.joint_qd.reshape((n, D)),
                 st.body_q.reshape((n, B)),
                 st.body_qd.reshape((n, B)),
+                st.body_f.reshape((n, B)),
             )
         # torch views of Newton's arrays
         self._t_target = wp.to_torch(self.control.joint_target_q).view(n, C)[
@@ -288,6 +298,11 @@ class HandSimulator:
         self._max_contacts_seen = torch.zeros((), dtype=torch.int32, device=dev)
         self.overflow_count = 0
         """Worlds (summed over checks) that overflowed a contact/constraint buffer."""
+        self.diverged = torch.zeros(n, dtype=torch.bool, device=dev)
+        """(N,) worlds whose physics state is non-finite after the last decision."""
+        self._diverged_acc = torch.zeros(n, dtype=torch.bool, device=dev)
+        self.diverged_count = 0
+        """Worlds (summed over checks) whose state became non-finite."""
         self.iteration_limit_count = 0
         """Worlds (summed over checks) whose solver hit its iteration or line-search limit (GPU only)."""
 
@@ -306,8 +321,13 @@ class HandSimulator:
         self.contact_force = torch.zeros(n, len(self._capsules), 3, device=dev)
         self.grip_kgf = torch.zeros(n, device=dev)
         self._decision_count = 0
-        self._pending_release: set[int] = set()
-        self._t_body_flags = wp.to_torch(self.model.body_flags).view(n, B)
+        self._constants_ready = False
+        mjm = self.solver.mjw_model
+        self._obj_mass = wp.zeros(n, dtype=wp.float32, device=wd)
+        self._obj_inertia = wp.zeros(n, dtype=wp.vec3, device=wd)
+        self._t_obj_mass, self._t_obj_inertia = wp.to_torch(self._obj_mass), wp.to_torch(self._obj_inertia)
+        self._mj_obj_body = int(np.flatnonzero(self.solver.mjc_body_to_newton.numpy()[0] == self._obj_body)[0])
+        self._mj_obj_dof = int(mjm.body_dofadr.numpy()[self._mj_obj_body])
         self._graph = None
         mesh = self.cfg.object.mesh
         self._mesh_inertia = None
@@ -380,17 +400,16 @@ class HandSimulator:
         self.object_size = torch.where(m, size, self.object_size)
         self.object_spawn_pos = torch.where(m, pos, self.object_spawn_pos)
         self._write_object_shape(mask)
-        if self.hold_steps > 0:
-            self._t_body_flags[:, self._obj_body] = torch.where(
-                mask, int(newton.BodyFlags.KINEMATIC), self._t_body_flags[:, self._obj_body]
-            )
-            self._pending_release.add(self._decision_count + math.ceil(self.hold_steps / cfg.substeps))
-        self.solver.notify_model_changed(
-            flags
-            | int(newton.ModelFlags.SHAPE_PROPERTIES)
-            | int(newton.ModelFlags.BODY_INERTIAL_PROPERTIES)
-            | int(newton.ModelFlags.BODY_PROPERTIES)
-        )
+        inertial = int(newton.ModelFlags.BODY_INERTIAL_PROPERTIES)
+        if self._constants_ready:
+            # Fast path: the object's mass properties go to MuJoCo directly and its inverse weights are
+            # set by the step kernel, instead of Newton's full qpos0 constant recomputation
+            # (set_const: hundreds of kernel launches per reset).
+            self.solver.notify_model_changed((flags & ~inertial) | int(newton.ModelFlags.SHAPE_PROPERTIES))
+        else:
+            self.solver.notify_model_changed(flags | int(newton.ModelFlags.SHAPE_PROPERTIES) | inertial)
+            self._constants_ready = True
+        self._write_object_mujoco_inertia()
 
         # a fresh episode starts without the solver's warm start of the previous one
         data = self.solver.mjw_data
@@ -404,6 +423,7 @@ class HandSimulator:
         newton.eval_fk(self.model, self.state_0.joint_q, self.state_0.joint_qd, self.state_0, mask=self._art_mask)
         self._hold_wrist()
         self._t_force_sum.masked_fill_(m[:, :, None], 0.0)
+        self.diverged = self.diverged & ~mask
         self.last_delta.masked_fill_(m, 0.0)
         self.dof_acc.masked_fill_(m, 0.0)
         self._refresh_outputs()
@@ -434,6 +454,15 @@ class HandSimulator:
         )
         self._t_com[:, b] = torch.where(m, torch.zeros_like(size), self._t_com[:, b])
 
+    def _write_object_mujoco_inertia(self) -> None:
+        """Push the objects' mass properties into MuJoCo (cheap: two kernels) and keep them as the
+        per-world base values the step kernel scales while an object is held."""
+        self.solver._update_model_inertial_properties()
+        self.solver._invalidate_contact_fast_path()
+        mjm = self.solver.mjw_model
+        self._t_obj_mass.copy_(wp.to_torch(mjm.body_mass)[:, self._mj_obj_body])
+        self._t_obj_inertia.copy_(wp.to_torch(mjm.body_inertia)[:, self._mj_obj_body])
+
     def _hold_wrist(self) -> None:
         """Fill the wrist trajectory with the current wrist pose and zero velocity (hold still)."""
         jq = self._torch_state(self.state_0)[0]
@@ -463,8 +492,6 @@ class HandSimulator:
         if self.cfg.target_velocity:
             self._t_target_qd.copy_(self.last_delta / self.cfg.decision_dt)
         self._t_force_sum.zero_()
-        if self._decision_count in self._pending_release:
-            self._release_objects()
 
         if self.device.is_cuda and self.cfg.cuda_graph and self._graph is None:
             try:
@@ -484,8 +511,9 @@ class HandSimulator:
 
     def _physics_steps(self) -> None:
         cfg = self.cfg
+        mjm = self.solver.mjw_model
         for s in range(cfg.substeps):
-            jq, jqd, bq, bqd = self._views[id(self.state_0)]
+            jq, jqd, bq, bqd, bf = self._views[id(self.state_0)]
             wp.launch(
                 kernels.drive_roots,
                 dim=self.num_worlds,
@@ -502,10 +530,23 @@ class HandSimulator:
                     self._obj_coord,
                     self._obj_dof,
                     self._obj_body,
+                    self._obj_weld,
+                    self._mj_obj_body,
+                    self._mj_obj_dof,
+                    cfg.hold_mass_scale,
+                    self._obj_mass,
+                    self._obj_inertia,
+                    self.solver.mjw_data.eq_active,
+                    mjm.body_mass,
+                    mjm.body_inertia,
+                    mjm.body_invweight0,
+                    mjm.dof_invweight0,
                     jq,
                     jqd,
                     bq,
                     bqd,
+                    bf,
+                    wp.vec3(0.0, 0.0, -GRAVITY),
                 ],
                 device=self.device,
             )
@@ -522,15 +563,6 @@ class HandSimulator:
             )
             self.state_0, self.state_1 = self.state_1, self.state_0
 
-    def _release_objects(self) -> None:
-        """Make objects whose hold time is over dynamic again (a host-side scheduled notification)."""
-        self._pending_release.discard(self._decision_count)
-        b = self._obj_body
-        self._t_body_flags[:, b] = torch.where(
-            self._t_hold_left > 0, int(newton.BodyFlags.KINEMATIC), int(newton.BodyFlags.DYNAMIC)
-        ).to(self._t_body_flags.dtype)
-        self.solver.notify_model_changed(int(newton.ModelFlags.BODY_PROPERTIES))
-
     def _after_step(self) -> None:
         cfg = self.cfg
         _, qd_now, _, _ = self._torch_state(self.state_0)
@@ -541,6 +573,9 @@ class HandSimulator:
         if self._t_overflow is not None:
             self._overflow_acc |= self._t_overflow
         self._max_contacts_seen = torch.maximum(self._max_contacts_seen, self._contact_counter[0])
+        jq_now = self._torch_state(self.state_0)[0]
+        self.diverged = ~torch.isfinite(jq_now).all(dim=1)
+        self._diverged_acc |= self.diverged
         if self._decision_count % cfg.overflow_check_every == 0:
             self.check_overflow()
         self._hold_wrist()
@@ -560,6 +595,16 @@ class HandSimulator:
             peak = int(self._max_contacts_seen)
             worlds = int(peak >= self.contacts.rigid_contact_max)
             bits = peak
+        diverged = int(self._diverged_acc.sum())
+        self._diverged_acc.zero_()
+        if diverged:
+            self.diverged_count += diverged
+            warnings.warn(
+                f"the physics state of {diverged} world(s) became non-finite (NaN/inf); they are flagged in "
+                "HandSimulator.diverged (the env terminates them) and recover at their next reset",
+                RuntimeWarning,
+                stacklevel=2,
+            )
         if worlds:
             self.overflow_count += worlds
             msg = (

@@ -39,8 +39,8 @@ class VoxelSensors(_SimSensor):
     def _write(self, td):
         body_q, objects = self._sim_inputs()
         n = td.batch_size[0]
-        td.set(("obs", "gvs"), self.gvs(body_q, objects).clone().view(n, *self.gvs_shape))
-        td.set(("obs", "lvs"), self.lvs(body_q, objects).clone())
+        td.set(("obs", "gvs"), torch.nan_to_num(self.gvs(body_q, objects), nan=0.0).view(n, *self.gvs_shape))
+        td.set(("obs", "lvs"), torch.nan_to_num(self.lvs(body_q, objects), nan=0.0))
         return td
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
@@ -68,9 +68,9 @@ class SurfaceSensors(_SimSensor):
         body_q, objects = self._sim_inputs()
         vec, normal, dist = self.sensor(body_q, objects)
         n = td.batch_size[0]
-        td.set("closest", vec.reshape(n, -1).clone())
-        td.set("normals", normal.reshape(n, -1).clone())
-        td.set("closest_dist", dist.clone())
+        td.set("closest", torch.nan_to_num(vec.reshape(n, -1), nan=0.0))
+        td.set("normals", torch.nan_to_num(normal.reshape(n, -1), nan=0.0))
+        td.set("closest_dist", torch.nan_to_num(dist, nan=0.0))
         return td
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
