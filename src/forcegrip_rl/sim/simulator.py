@@ -421,7 +421,7 @@ class HandSimulator:
         # forward kinematics of the reset worlds only
         self._t_art_mask.copy_(m.expand_as(self._t_art_mask))
         newton.eval_fk(self.model, self.state_0.joint_q, self.state_0.joint_qd, self.state_0, mask=self._art_mask)
-        self._hold_wrist()
+        self._hold_wrist(mask)
         self._t_force_sum.masked_fill_(m[:, :, None], 0.0)
         self.diverged = self.diverged & ~mask
         self.last_delta.masked_fill_(m, 0.0)
@@ -463,14 +463,21 @@ class HandSimulator:
         self._t_obj_mass.copy_(wp.to_torch(mjm.body_mass)[:, self._mj_obj_body])
         self._t_obj_inertia.copy_(wp.to_torch(mjm.body_inertia)[:, self._mj_obj_body])
 
-    def _hold_wrist(self) -> None:
-        """Fill the wrist trajectory with the current wrist pose and zero velocity (hold still)."""
+    def _hold_wrist(self, mask: torch.Tensor | None = None) -> None:
+        """Fill the wrist trajectory of the worlds in ``mask`` (all if None) with the current wrist
+        pose and zero velocity (hold still)."""
         jq = self._torch_state(self.state_0)[0]
         wc = self._wrist_coord
-        self.wrist_traj["pos"].copy_(jq[:, None, wc : wc + 3].expand_as(self.wrist_traj["pos"]))
-        self.wrist_traj["quat"].copy_(jq[:, None, wc + 3 : wc + 7].expand_as(self.wrist_traj["quat"]))
-        self.wrist_traj["lin_vel"].zero_()
-        self.wrist_traj["ang_vel"].zero_()
+        m = (
+            torch.ones(self.num_worlds, 1, 1, dtype=torch.bool, device=self.torch_device)
+            if mask is None
+            else mask[:, None, None]
+        )
+        traj = self.wrist_traj
+        traj["pos"].copy_(torch.where(m, jq[:, None, wc : wc + 3], traj["pos"]))
+        traj["quat"].copy_(torch.where(m, jq[:, None, wc + 3 : wc + 7], traj["quat"]))
+        traj["lin_vel"].masked_fill_(m, 0.0)
+        traj["ang_vel"].masked_fill_(m, 0.0)
 
     # ------------------------------------------------------------------ step
     @torch.no_grad()
