@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 
 from forcegrip_rl.curriculum import CURRICULA
 
-__all__ = ["EnvConfig", "CAN_SIZE"]
+__all__ = ["CAN_SIZE", "EnvConfig", "dataclass_from_dict"]
 
 CAN_SIZE = (0.033, 0.033, 0.061)
 """A 330 ml beverage can as a cylinder: radius 3.3 cm, half-height 6.1 cm [m]."""
@@ -78,8 +78,13 @@ class EnvConfig:
     @classmethod
     def from_dict(cls, d: dict) -> "EnvConfig":
         """Build from a dict, rejecting unknown keys with the list of valid ones."""
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(d) - names)
-        if unknown:
-            raise ValueError(f"EnvConfig: unknown key(s) {unknown}; valid keys: {sorted(names)}")
-        return cls(**d)
+        return dataclass_from_dict(cls, d, "EnvConfig")
+
+
+def dataclass_from_dict(cls, d: dict, where: str):
+    """``cls(**d)``, but unknown keys raise a ValueError naming ``where`` and the valid keys."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(d) - names)
+    if unknown:
+        raise ValueError(f"{where}: unknown key(s) {unknown}; valid keys: {sorted(names)}")
+    return cls(**d)

@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-import dataclasses
-
 import torch
 from torchrl.envs import CatTensors, Compose, RewardSum, StepCounter, TransformedEnv
 
 from forcegrip_rl.assets import load_hand_spec
 from forcegrip_rl.curriculum import Curriculum
-from forcegrip_rl.envs.config import CAN_SIZE, EnvConfig
+from forcegrip_rl.envs.config import CAN_SIZE, EnvConfig, dataclass_from_dict
 from forcegrip_rl.envs.forcegrip_env import ForceGripEnv
 from forcegrip_rl.sim import HandConfig, ObjectConfig, SimConfig
 from forcegrip_rl.transforms import (
@@ -26,18 +24,10 @@ from forcegrip_rl.transforms import (
 __all__ = ["make_env", "make_sim_config"]
 
 
-def _from_dict(cls, d: dict, where: str):
-    names = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(d) - names)
-    if unknown:
-        raise ValueError(f"{where}: unknown key(s) {unknown}; valid keys: {sorted(names)}")
-    return cls(**d)
-
-
 def make_sim_config(cfg: EnvConfig, num_envs: int, device, seed: int) -> SimConfig:
     """The SimConfig for ``cfg`` (its ``sim`` overrides applied; "can" objects for can squeeze)."""
     sim = dict(cfg.sim)
-    hand = _from_dict(HandConfig, sim.pop("hand", {}), "EnvConfig.sim.hand")
+    hand = dataclass_from_dict(HandConfig, sim.pop("hand", {}), "EnvConfig.sim.hand")
     obj = dict(sim.pop("object", {}))
     if cfg.object_shape == "can":
         obj.update(
@@ -47,11 +37,11 @@ def make_sim_config(cfg: EnvConfig, num_envs: int, device, seed: int) -> SimConf
             offset_min=(0.0, 0.0, 0.0),
             offset_max=(0.0, 0.0, 0.0),
         )
-    obj = _from_dict(ObjectConfig, obj, "EnvConfig.sim.object")
+    obj = dataclass_from_dict(ObjectConfig, obj, "EnvConfig.sim.object")
     for key in ("num_worlds", "device", "seed"):
         if key in sim:
             raise ValueError(f"EnvConfig.sim must not set {key!r}; pass it to make_env")
-    return _from_dict(
+    return dataclass_from_dict(
         SimConfig,
         {**sim, "num_worlds": num_envs, "device": str(device), "seed": seed, "hand": hand, "object": obj},
         "EnvConfig.sim",
