@@ -119,3 +119,17 @@ def test_markdown_table():
     table = markdown_table(result)
     assert "| ESR (%) | 80.00 | 81.30 |" in table
     assert "| FR | 0.500 | 0.607 |" in table
+
+
+def test_curves_cli_writes_png(tmp_path):
+    from forcegrip_rl.recipes.curves import main as curves_main
+
+    for name, offset in (("c1", 0.0), ("pr_off", 0.1)):
+        run = tmp_path / name
+        run.mkdir()
+        rows = "\n".join(f"{e},{offset + 0.01 * e}" for e in range(1, 31))
+        (run / "log.csv").write_text("epoch,reward\n" + rows + "\n")
+    out = tmp_path / "curves.png"
+    assert curves_main([str(tmp_path / "c1"), str(tmp_path / "pr_off"), "--out", str(out), "--smooth", "5"]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert curves_main([str(tmp_path / "missing")]) == 2

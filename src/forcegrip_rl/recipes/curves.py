@@ -1,0 +1,47 @@
+"""Training curves of one or more runs as a PNG (the paper's reward-curve figure).
+
+    python -m forcegrip_rl.recipes.curves runs/c1 runs/c4 runs/pr_off --out curves.png
+    python -m forcegrip_rl.recipes.curves runs/c1 --column force_reward --smooth 20
+
+Each run is labelled by its name (``PR-off`` runs' reward is doubled, as in the paper, since it
+lacks the proximity term).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from forcegrip_rl.eval.plots import training_curves
+
+__all__ = ["main"]
+
+
+def _label(run_dir: Path) -> str:
+    name = run_dir.name
+    return {"pr_off": "PR-off", "el_off": "EL-off"}.get(name, name.upper() if len(name) <= 3 else name)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m forcegrip_rl.recipes.curves", description=__doc__.split("\n\n")[0])
+    p.add_argument("runs", nargs="+", help="run directories (each holds log.csv)")
+    p.add_argument("--out", default="training_curves.png", help="output PNG")
+    p.add_argument("--column", default="reward", help="log.csv column to plot (default: reward)")
+    p.add_argument("--smooth", type=int, default=10, help="moving-average window [epochs]")
+    args = p.parse_args(argv)
+    logs = {}
+    for run in map(Path, args.runs):
+        log = run / "log.csv" if run.is_dir() else run
+        if not log.is_file():
+            print(f"error: {log} does not exist", file=sys.stderr)
+            return 2
+        logs[_label(run if run.is_dir() else run.parent)] = log
+    path = training_curves(logs, args.out, column=args.column, scale={"PR-off": 2.0}, smooth=args.smooth)
+    print(path)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
