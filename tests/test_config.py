@@ -25,7 +25,7 @@ RECIPES = Path(__file__).resolve().parents[1] / "recipes"
 
 def test_defaults():
     cfg = load_config()
-    assert cfg.ppo.lr == 3e-4 and cfg.ppo.num_envs == 0 and cfg.run.epochs == 2400
+    assert cfg.ppo.lr == 3e-4 and cfg.ppo.num_envs == 0 and cfg.run.epochs == 0  # 0: device default
     assert cfg.env == {} and cfg.model.el_off is False
 
 
@@ -78,7 +78,7 @@ def test_unknown_key_lists_valid_keys():
         ("ppo.lr_schedule=exponential", "one of"),
         ("ppo.gamma=1.5", "gamma"),
         ("run.device=tpu", "run.device"),
-        ("run.epochs=0", "run.epochs"),
+        ("run.epochs=-1", "run.epochs"),
         ("model.activation=gelu", "activation"),
         ("model.trunk_widths=256", "must be a list"),
     ],
@@ -130,8 +130,8 @@ def test_device_defaults():
         DEVICE_DEFAULTS["cpu"]["num_envs"],
         DEVICE_DEFAULTS["cpu"]["rollout_steps"],
     )
-    assert cpu.ppo.num_envs <= 16
-    assert cuda.ppo.num_envs >= 1024
+    assert cpu.ppo.num_envs <= 16 and cpu.run.epochs <= 50
+    assert cuda.ppo.num_envs >= 1024 and cuda.run.epochs == 2400
     explicit = resolve_device_defaults(
         apply_overrides(cfg, ["ppo.num_envs=12", "ppo.rollout_steps=2"]), torch.device("cuda")
     )

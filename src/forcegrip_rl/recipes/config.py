@@ -125,8 +125,9 @@ class RunConfig:
     """Run name; outputs go to ``<root>/<name>/``."""
     root: str = "runs"
     """Directory holding run directories."""
-    epochs: int = 2400
-    """PPO epochs (one rollout + update each); the paper's C1 is 1200 P1 + 400 P2 + ~800 P3."""
+    epochs: int = 0
+    """PPO epochs (one rollout + update each); 0 = device default (``DEVICE_DEFAULTS``: 2400 on a
+    GPU, the paper's C1 being 1200 P1 + 400 P2 + ~800 P3; a short 30-epoch run on the CPU)."""
     seed: int = 0
     """Seed of python, numpy, torch and the env."""
     device: str = "auto"
@@ -142,7 +143,7 @@ class RunConfig:
     """Show a tqdm progress bar."""
 
     def __post_init__(self) -> None:
-        _check(self.epochs >= 1 and self.checkpoint_every >= 1, "run.epochs and run.checkpoint_every must be >= 1")
+        _check(self.epochs >= 0 and self.checkpoint_every >= 1, "run.epochs must be >= 0 and run.checkpoint_every >= 1")
         _check(
             bool(self.name) and "/" not in self.name,
             f"run.name must be a non-empty name without '/', got {self.name!r}",
@@ -165,10 +166,10 @@ class RecipeConfig:
 
 GROUPS: dict[str, type] = {"model": ModelConfig, "ppo": PPOConfig, "run": RunConfig}
 DEVICE_DEFAULTS: dict[str, dict[str, int]] = {
-    "cpu": {"num_envs": 8, "rollout_steps": 32},
-    "cuda": {"num_envs": 4096, "rollout_steps": 32},
+    "cpu": {"num_envs": 8, "rollout_steps": 32, "epochs": 30},
+    "cuda": {"num_envs": 4096, "rollout_steps": 32, "epochs": 2400},
 }
-"""Values that ``ppo.num_envs = 0`` / ``ppo.rollout_steps = 0`` resolve to, per device type."""
+"""Values that ``ppo.num_envs``, ``ppo.rollout_steps`` and ``run.epochs`` = 0 resolve to, per device type."""
 
 
 def _check(ok: bool, message: str) -> None:
@@ -368,17 +369,18 @@ def resolve_device(name: str) -> torch.device:
 
 
 def resolve_device_defaults(cfg: RecipeConfig, device: torch.device) -> RecipeConfig:
-    """``cfg`` with ``ppo.num_envs``/``ppo.rollout_steps`` = 0 replaced by ``DEVICE_DEFAULTS``."""
+    """``cfg`` with ``ppo.num_envs``/``ppo.rollout_steps``/``run.epochs`` = 0 replaced by ``DEVICE_DEFAULTS``."""
     defaults = DEVICE_DEFAULTS["cuda" if device.type == "cuda" else "cpu"]
     ppo = dataclasses.replace(
         cfg.ppo,
         num_envs=cfg.ppo.num_envs or defaults["num_envs"],
         rollout_steps=cfg.ppo.rollout_steps or defaults["rollout_steps"],
     )
+    run = dataclasses.replace(cfg.run, epochs=cfg.run.epochs or defaults["epochs"])
     batch = ppo.num_envs * ppo.rollout_steps
     if batch % ppo.num_minibatches:
         raise ConfigError(
             f"ppo.num_envs * ppo.rollout_steps = {batch} is not divisible by "
             f"ppo.num_minibatches = {ppo.num_minibatches}"
         )
-    return dataclasses.replace(cfg, ppo=ppo)
+    return dataclasses.replace(cfg, ppo=ppo, run=run)
