@@ -75,11 +75,13 @@ def bench_env(n: int, decisions: int, device: str, warmup: int) -> dict:
     sync(device)
     t_setup = time.perf_counter() - t0
     t0 = time.perf_counter()
+    finished = torch.zeros((), device=env.device)
     for i in range(decisions):
         if i % 90 == 0:
             td = env.reset()
         td["action"] = action
         out, td = env.step_and_maybe_reset(td)
+        finished += out["next", "done"].sum()
     sync(device)
     dt = time.perf_counter() - t0
     return dict(
@@ -92,6 +94,7 @@ def bench_env(n: int, decisions: int, device: str, warmup: int) -> dict:
         physics_steps_per_s=n * decisions * 4 / dt,
         mean_reward=float(out["next", "reward"].mean()),
         gpu_mem_gib=mem0 - free_mem(device),
+        episode_ends_per_decision=float(finished) / decisions,
     )
 
 
