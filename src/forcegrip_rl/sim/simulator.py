@@ -322,6 +322,11 @@ class HandSimulator:
         self.grip_kgf = torch.zeros(n, device=dev)
         self._decision_count = 0
         self._constants_ready = False
+        self._gravity_w = torch.tensor([0.0, 0.0, -GRAVITY], device=dev)
+        self._variant_ids = torch.tensor(
+            [self._variant_of_type.get(k, -1) for k in OBJECT_TYPES], dtype=torch.int32, device=dev
+        )
+        """Newton variant index of each object type id (-1: not built)."""
         mjm = self.solver.mjw_model
         self._obj_mass = wp.zeros(n, dtype=wp.float32, device=wd)
         self._obj_inertia = wp.zeros(n, dtype=wp.vec3, device=wd)
@@ -391,10 +396,7 @@ class HandSimulator:
         )
 
         # object variant, size, mass properties
-        variant_ids = torch.tensor(
-            [self._variant_of_type.get(k, -1) for k in OBJECT_TYPES], dtype=torch.int32, device=dev
-        )
-        self._t_variant.copy_(torch.where(mask, variant_ids[obj_type], torch.full_like(self._t_variant, -1)))
+        self._t_variant.copy_(torch.where(mask, self._variant_ids[obj_type], torch.full_like(self._t_variant, -1)))
         flags = self.model.select_body_variants(self._variant, bodies=self._variant_bodies)
         self.object_type = torch.where(mask, obj_type, self.object_type)
         self.object_size = torch.where(m, size, self.object_size)
@@ -653,7 +655,7 @@ class HandSimulator:
         self.object_pos = quat_apply_inv(wrist_q, ob[:, :3] - wrist_p)
         self.object_quat = quat_mul(torch.cat([-wrist_q[:, :3], wrist_q[:, 3:]], -1), ob[:, 3:])
         self.gravity_dir = quat_apply_inv(
-            wrist_q, torch.tensor([0.0, 0.0, -GRAVITY], device=self.torch_device).expand(self.num_worlds, 3)
+            wrist_q, self._gravity_w.expand(self.num_worlds, 3)
         )
         f = quat_apply_inv(wq, self._t_force_sum / cfg.substeps)
         mag = f.norm(dim=-1, keepdim=True)
