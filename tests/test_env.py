@@ -152,6 +152,31 @@ def test_partial_reset_keeps_other_histories_and_triggers():
     assert int(out["step_count"][0]) == 0 and int(out["step_count"][1]) == 4
 
 
+def test_step_and_maybe_reset_resets_exactly_the_done_worlds():
+    """The sync-free partial reset (ForceGripTransformedEnv): done worlds restart (step count 0,
+    not done, fresh trigger history), the others continue with the step's values bit for bit."""
+    env = make_env(EnvConfig(episode_length=3), num_envs=3, seed=2)
+    env.transform[0].varying = True
+    td = env.reset()
+    for i in range(4):
+        td["action"] = env.action_spec.rand()
+        if i == 1:  # world 1 starts one decision later: it truncates one decision after the others
+            td["step_count"][1] = 0
+        out, td = env.step_and_maybe_reset(td)
+        done = out["next", "done"].reshape(-1)
+        assert "_reset" not in td.keys()
+        assert not td["done"].any() and not td["truncated"].any()
+        for w in range(3):
+            if done[w]:
+                assert int(td["step_count"][w]) == 0
+                assert torch.all(td["trigger_history"][w] == td["trigger"][w])
+            else:
+                for key in ("step_count", "trigger_history", ("obs", "hand"), ("obs", "lvs"), "closest"):
+                    assert torch.equal(td[key][w], out["next", key][w]), (i, w, key)
+    # decision 3 (i = 2) truncates worlds 0 and 2, decision 4 (i = 3) world 1
+    assert out["next", "done"].reshape(-1).tolist() == [False, True, False]
+
+
 def test_termination_and_truncation():
     # open hand, no grip, palm facing sideways: released objects fall out -> terminated
     env = make_env(EnvConfig(episode_length=60, sim={"random_wrist_rotation": False}), num_envs=2)

@@ -421,3 +421,23 @@ def test_outputs_are_preallocated_and_updated_in_place():
     assert vec2.data_ptr() == vec.data_ptr() and dist2.data_ptr() == dist.data_ptr()
     assert torch.all(dist2 > first + 0.3)
     np.testing.assert_allclose(np.linalg.norm(vec2.numpy(), axis=2), dist2.numpy(), atol=1e-6)
+
+
+def test_world_selection_updates_only_the_selected_worlds():
+    spec = load_hand_spec()
+    n = 3
+    cps, gvs = ClosestPointSensor.sense_points(spec, n, DEVICE), VoxelSensor.gvs(spec, n, DEVICE)
+    wrist = np.tile([0, 0, 0, 0, 0, 0, 1.0], (n, 1))
+    body_q = torch.tensor(_zero_pose_body_q(spec, wrist), dtype=torch.float32)
+    centre = spec.gvs_cells.mean(axis=0)
+    pose = torch.tensor([[*centre, 0, 0, 0, 1.0]] * n, dtype=torch.float32)
+    obj = ObjectGeometry.from_torch(
+        torch.full((n,), OBJ_ELLIPSOID, dtype=torch.int32), torch.full((n, 3), 0.04), pose
+    )
+    dist0, occ0 = cps(body_q, obj)[2].clone(), gvs(body_q, obj).clone()
+    pose[:, 0] += 0.5  # every object moves; only world 1 is sensed again
+    worlds = torch.tensor([False, True, False])
+    dist1, occ1 = cps(body_q, obj, worlds)[2].clone(), gvs(body_q, obj, worlds).clone()
+    assert torch.equal(dist1[[0, 2]], dist0[[0, 2]]) and torch.equal(occ1[[0, 2]], occ0[[0, 2]])
+    assert torch.all(dist1[1] > dist0[1] + 0.2) and occ1[1].sum() < occ0[1].sum()
+    torch.testing.assert_close(dist1[1], cps(body_q, obj)[2][1])  # same as sensing every world

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import torch
-from torchrl.envs import CatTensors, Compose, RewardSum, StepCounter, TransformedEnv
+from torchrl.envs import CatTensors, Compose, RewardSum, StepCounter
 
 from forcegrip_rl.assets import load_hand_spec
 from forcegrip_rl.curriculum import Curriculum
 from forcegrip_rl.envs.config import CAN_SIZE, EnvConfig, dataclass_from_dict
 from forcegrip_rl.envs.forcegrip_env import ForceGripEnv
+from forcegrip_rl.envs.transformed_env import ForceGripTransformedEnv
 from forcegrip_rl.sim import HandConfig, ObjectConfig, SimConfig
 from forcegrip_rl.transforms import (
     FlatObservation,
@@ -48,7 +49,9 @@ def make_sim_config(cfg: EnvConfig, num_envs: int, device, seed: int) -> SimConf
     )
 
 
-def make_env(cfg: EnvConfig | None = None, num_envs: int = 4, device="cpu", seed: int = 0) -> TransformedEnv:
+def make_env(
+    cfg: EnvConfig | None = None, num_envs: int = 4, device="cpu", seed: int = 0
+) -> ForceGripTransformedEnv:
     """Build the ForceGrip env: ``ForceGripEnv`` + trigger, trigger history, wrist motion, voxel and
     surface sensors, force and proximity rewards, observation groups ("obs": hand, object, gvs, lvs,
     task), a 90-decision limit (StepCounter, truncation) and episode reward sums.
@@ -87,7 +90,7 @@ def make_env(cfg: EnvConfig | None = None, num_envs: int = 4, device="cpu", seed
     ]
     if cfg.flat_observation:
         transforms.append(FlatObservation(cfg.flat_frame))
-    env = TransformedEnv(base, Compose(*transforms))
+    env = ForceGripTransformedEnv(base, Compose(*transforms))
     env.curriculum = Curriculum(cfg.curriculum, trigger, wrist, cfg.schedule)
     env.get_rng_state = base.get_rng_state
     env.set_rng_state = base.set_rng_state

@@ -58,6 +58,7 @@ def closest_point_kernel(
     obj_pose: wp.array(dtype=wp.transform),
     mesh_id: wp.uint64,
     max_dist: float,
+    active: wp.array(dtype=wp.uint8),
     point_body: wp.array(dtype=wp.int32),
     point_offset: wp.array(dtype=wp.vec3),
     vec: wp.array2d(dtype=wp.vec3),
@@ -66,8 +67,11 @@ def closest_point_kernel(
 ):
     """Per (world, point): closest point of the solid object minus the query point (0 inside) and
     the outward normal at the nearest surface point, both rotated into the wrist frame [m]; the
-    distance to the object [m] (>= 0, 0 inside). Launch dim (N, P)."""
+    distance to the object [m] (>= 0, 0 inside). Worlds with ``active[w] == 0`` keep their previous
+    outputs. Launch dim (N, P)."""
     w, i = wp.tid()
+    if active[w] == wp.uint8(0):
+        return
     p = _query_in_object(body_q, obj_pose, w, point_body[i], point_offset[i])
     hit = object_surface(p, obj_type[w], obj_size[w], mesh_id, max_dist)
     wrist_rot = wp.transform_get_rotation(body_q[w, 0])
@@ -86,14 +90,18 @@ def voxel_occupancy_kernel(
     obj_pose: wp.array(dtype=wp.transform),
     mesh_id: wp.uint64,
     max_dist: float,
+    active: wp.array(dtype=wp.uint8),
     cell_body: wp.array(dtype=wp.int32),
     cell_offset: wp.array(dtype=wp.vec3),
     cell_range: wp.array(dtype=float),
     occupancy: wp.array2d(dtype=float),
 ):
     """Per (world, cell): clamp(1 - d / r, 0, 1), d the distance [m] from the cell centre to the
-    object (0 inside), r the cell's occupancy range [m]. Launch dim (N, C)."""
+    object (0 inside), r the cell's occupancy range [m]. Worlds with ``active[w] == 0`` keep their
+    previous values. Launch dim (N, C)."""
     w, c = wp.tid()
+    if active[w] == wp.uint8(0):
+        return
     p = _query_in_object(body_q, obj_pose, w, cell_body[c], cell_offset[c])
     hit = object_surface(p, obj_type[w], obj_size[w], mesh_id, max_dist)
     occupancy[w, c] = wp.clamp(1.0 - wp.max(hit.sdf, 0.0) / cell_range[c], 0.0, 1.0)
@@ -102,6 +110,14 @@ def voxel_occupancy_kernel(
 def _as_warp(x, dtype):
     """A torch tensor viewed as a Warp array of ``dtype`` (no copy); Warp arrays pass through."""
     return wp.from_torch(x, dtype=dtype) if isinstance(x, torch.Tensor) else x
+
+
+def _active(worlds: torch.Tensor | None, all_worlds: wp.array) -> wp.array:
+    """The (N,) uint8 world selection of a sensor call: ``worlds`` (N,) bool viewed without a copy,
+    or every world when None."""
+    if worlds is None:
+        return all_worlds
+    return wp.from_torch(worlds.reshape(-1).view(torch.uint8), dtype=wp.uint8)
 
 
 def _table(x, np_dtype, wp_dtype, n, device):
@@ -165,14 +181,18 @@ class ClosestPointSensor:
         self._normal = wp.zeros(shape, dtype=wp.vec3, device=self.device)
         self._dist = wp.zeros(shape, dtype=float, device=self.device)
         self.vec, self.normal, self.dist = (wp.to_torch(a) for a in (self._vec, self._normal, self._dist))
+        self._all = wp.ones(num_worlds, dtype=wp.uint8, device=self.device)
 
     @classmethod
     def sense_points(cls, spec, num_worlds: int, device="cpu", **kwargs):
         """The 23 ForceGrip sense points (wrist, 17 joints, 5 tips) of a ``HandSpec``."""
         return cls(spec.sense_body, spec.sense_offset, num_worlds, device, **kwargs)
 
-    def __call__(self, body_q, objects: ObjectGeometry) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Update and return ``(vec, normal, dist)`` for body poses ``body_q`` (N, B) and ``objects``."""
+    def __call__(
+        self, body_q, objects: ObjectGeometry, worlds: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Update and return ``(vec, normal, dist)`` for body poses ``body_q`` (N, B) and ``objects``;
+        only the worlds where ``worlds`` (N,) bool is True when given (others keep their values)."""
         wp.launch(
             closest_point_kernel,
             dim=self._dist.shape,
@@ -183,6 +203,7 @@ class ClosestPointSensor:
                 objects.pose,
                 wp.uint64(objects.mesh_id),
                 self.max_dist,
+                _active(worlds, self._all),
                 self.point_body,
                 self.point_offset,
             ],
@@ -224,6 +245,7 @@ class VoxelSensor:
         self.cell_range = _table(cell_range, np.float32, float, num_cells, self.device)
         self._occupancy = wp.zeros((num_worlds, num_cells), dtype=float, device=self.device)
         self.occupancy = wp.to_torch(self._occupancy)
+        self._all = wp.ones(num_worlds, dtype=wp.uint8, device=self.device)
 
     @classmethod
     def gvs(cls, spec, num_worlds: int, device="cpu", **kwargs):
@@ -235,8 +257,9 @@ class VoxelSensor:
         """ForceGrip's 17 local voxel sensors (2160 cells, concatenated) of a ``HandSpec``."""
         return cls(spec.lvs_cell_body, spec.lvs_cells, spec.lvs_cell_range, num_worlds, device, **kwargs)
 
-    def __call__(self, body_q, objects: ObjectGeometry) -> torch.Tensor:
-        """Update and return ``occupancy`` (N, C) for body poses ``body_q`` (N, B) and ``objects``."""
+    def __call__(self, body_q, objects: ObjectGeometry, worlds: torch.Tensor | None = None) -> torch.Tensor:
+        """Update and return ``occupancy`` (N, C) for body poses ``body_q`` (N, B) and ``objects``;
+        only the worlds where ``worlds`` (N,) bool is True when given (others keep their values)."""
         wp.launch(
             voxel_occupancy_kernel,
             dim=self._occupancy.shape,
@@ -247,6 +270,7 @@ class VoxelSensor:
                 objects.pose,
                 wp.uint64(objects.mesh_id),
                 self.max_dist,
+                _active(worlds, self._all),
                 self.cell_body,
                 self.cell_offset,
                 self.cell_range,

@@ -22,7 +22,12 @@ class _SimSensor(Transform):
         return self._write(next_tensordict)
 
     def _reset(self, tensordict, tensordict_reset):
-        return self._write(tensordict_reset)
+        # a partial reset senses only the reset worlds: the others keep their step observation
+        # (TorchRL takes only the reset worlds' entries from the reset tensordict)
+        worlds = None
+        if tensordict is not None and "_reset" in tensordict.keys():
+            worlds = tensordict.get("_reset").reshape(-1)
+        return self._write(tensordict_reset, worlds)
 
 
 class VoxelSensors(_SimSensor):
@@ -36,11 +41,12 @@ class VoxelSensors(_SimSensor):
         self.gvs = VoxelSensor.gvs(spec, num_envs, device)
         self.lvs = VoxelSensor.lvs(spec, num_envs, device)
 
-    def _write(self, td):
+    def _write(self, td, worlds=None):
         body_q, objects = self._sim_inputs()
         n = td.batch_size[0]
-        td.set(("obs", "gvs"), torch.nan_to_num(self.gvs(body_q, objects), nan=0.0).view(n, *self.gvs_shape))
-        td.set(("obs", "lvs"), torch.nan_to_num(self.lvs(body_q, objects), nan=0.0))
+        gvs, lvs = self.gvs(body_q, objects, worlds), self.lvs(body_q, objects, worlds)
+        td.set(("obs", "gvs"), torch.nan_to_num(gvs, nan=0.0).view(n, *self.gvs_shape))
+        td.set(("obs", "lvs"), torch.nan_to_num(lvs, nan=0.0))
         return td
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
@@ -64,9 +70,9 @@ class SurfaceSensors(_SimSensor):
         self.sensor = ClosestPointSensor.sense_points(spec, num_envs, device)
         self.num_points = len(spec.sense_body)
 
-    def _write(self, td):
+    def _write(self, td, worlds=None):
         body_q, objects = self._sim_inputs()
-        vec, normal, dist = self.sensor(body_q, objects)
+        vec, normal, dist = self.sensor(body_q, objects, worlds)
         n = td.batch_size[0]
         td.set("closest", torch.nan_to_num(vec.reshape(n, -1), nan=0.0))
         td.set("normals", torch.nan_to_num(normal.reshape(n, -1), nan=0.0))

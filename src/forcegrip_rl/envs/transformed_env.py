@@ -1,0 +1,40 @@
+"""`ForceGripTransformedEnv`: the base env + transform chain, with partial resets that never wait
+for the GPU.
+
+TorchRL's ``step_and_maybe_reset`` asks the host three questions per decision about device
+tensors: is any world done (``done.any()``), is any reset world still done after the reset, and
+is every world being reset (``_reset.all()``). Each answer is a host synchronization, so the CPU
+stops queueing work while the GPU runs the physics, and the reset's few hundred small launches
+then run with the GPU idle. Here every decision runs the reset with the done mask as ``_reset``
+(all False is a valid mask: every write of the base env and of the transforms is masked, the
+geometry sensors skip worlds that are not reset) and merges it into the step's data with one
+masked ``where``, without reading anything back. With thousands of worlds some world ends its
+episode at almost every decision anyway.
+"""
+
+from __future__ import annotations
+
+from tensordict import TensorDictBase
+from torchrl.envs import TransformedEnv
+
+__all__ = ["ForceGripTransformedEnv"]
+
+
+class ForceGripTransformedEnv(TransformedEnv):
+    """A ``TransformedEnv`` over :class:`~forcegrip_rl.envs.ForceGripEnv` whose
+    ``step_and_maybe_reset`` is free of host synchronization (see the module docstring).
+
+    ``reset()`` without a ``"_reset"`` entry is TorchRL's own full reset. The base env guarantees
+    ``done`` is False after a reset (tested), so TorchRL's after-reset check is skipped.
+    """
+
+    def maybe_reset(self, tensordict: TensorDictBase) -> TensorDictBase:
+        tensordict.set("_reset", tensordict.get("done").clone())
+        return self.reset(tensordict, select_reset_only=True)
+
+    def _reset_proc_data(self, tensordict, tensordict_reset):
+        if tensordict is None or "_reset" not in tensordict.keys():
+            return super()._reset_proc_data(tensordict, tensordict_reset)
+        reset = tensordict.pop("_reset").reshape(tensordict.shape)
+        fresh = tensordict_reset.exclude("_reset")
+        return tensordict.where(~reset, other=fresh, out=tensordict, pad=0, update_batch_size=True)
