@@ -195,3 +195,50 @@ def test_diverged_world_is_flagged_and_recovers_at_reset():
     for _ in range(3):
         sim.step(torch.zeros(2, 23))
     assert torch.isfinite(sim._torch_state(sim.state_0)[0]).all()
+
+
+def test_integrate_wrist_is_semi_implicit_euler():
+    """The wrist kernel against a step-by-step reference: v += a dt (only where moving), p += v dt,
+    q <- exp(omega dt) q (normalized); final velocities written back."""
+    import warp as wp
+
+    from forcegrip_rl.sim.kernels import integrate_wrist
+    from forcegrip_rl.sim.rotations import quat_mul
+
+    wp.init()
+    g = torch.Generator().manual_seed(0)
+    n, S, dt = 3, 4, 1.0 / 120.0
+    lin, ang = torch.randn(n, S, 3, generator=g), 20.0 * torch.randn(n, S, 3, generator=g)
+    moving = torch.tensor([True, False, True])
+    q0 = torch.nn.functional.normalize(torch.randn(n, 4, generator=g), dim=-1)
+    body_q = torch.cat([torch.randn(n, 2, 3, generator=g), q0[:, None].expand(n, 2, 4)], -1).contiguous()
+    v0, w0 = torch.randn(n, 3, generator=g), torch.randn(n, 3, generator=g)
+    v, w = v0.clone(), w0.clone()
+    traj = {k: torch.zeros(n, S, 4 if k == "quat" else 3) for k in ("pos", "quat", "lin_vel", "ang_vel")}
+    v3 = lambda t: wp.from_torch(t, dtype=wp.vec3)  # noqa: E731
+    wp.launch(
+        integrate_wrist,
+        dim=n,
+        inputs=[v3(lin), v3(ang), wp.from_torch(moving.view(torch.uint8), dtype=wp.uint8),
+                wp.from_torch(body_q, dtype=wp.transform), dt],
+        outputs=[v3(v), v3(w), v3(traj["pos"]), wp.from_torch(traj["quat"], dtype=wp.quat),
+                 v3(traj["lin_vel"]), v3(traj["ang_vel"])],
+        device="cpu",
+    )
+    p, q, rv, rw = body_q[:, 0, :3].clone(), q0.clone(), v0.clone(), w0.clone()
+    for s in range(S):
+        m = moving[:, None]
+        rv = torch.where(m, rv + lin[:, s] * dt, rv)
+        rw = torch.where(m, rw + ang[:, s] * dt, rw)
+        p = p + rv * dt
+        r = rw * dt
+        angle = r.norm(dim=-1, keepdim=True)
+        dq = torch.cat([r * torch.sin(0.5 * angle) / angle, torch.cos(0.5 * angle)], -1)
+        q = torch.nn.functional.normalize(quat_mul(dq, q), dim=-1)
+        torch.testing.assert_close(traj["pos"][:, s], p)
+        torch.testing.assert_close(traj["quat"][:, s], q)
+        torch.testing.assert_close(traj["lin_vel"][:, s], rv)
+        torch.testing.assert_close(traj["ang_vel"][:, s], rw)
+    torch.testing.assert_close(v, rv)
+    torch.testing.assert_close(w, rw)
+    assert torch.equal(v[1], v0[1])  # not moving: velocity unchanged

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import warp as wp
 
-__all__ = ["accumulate_forces", "drive_roots"]
+__all__ = ["accumulate_forces", "drive_roots", "hand_frame_outputs", "integrate_wrist", "quat_from_rotvec"]
 
 
 @wp.kernel
@@ -105,3 +105,100 @@ def accumulate_forces(
     w = i // per_world
     k = i - w * per_world
     force_sum[w, k] = force_sum[w, k] + sensed[i]
+
+
+@wp.kernel
+def hand_frame_outputs(
+    body_q: wp.array2d(dtype=wp.transform),
+    body_qd: wp.array2d(dtype=wp.spatial_vector),
+    force_sum: wp.array2d(dtype=wp.vec3),
+    tip_body: wp.array(dtype=wp.int32),
+    tip_offset: wp.array(dtype=wp.vec3),
+    object_body: int,
+    gravity: wp.vec3,
+    inv_substeps: float,
+    force_cap: float,
+    kgf: float,
+    joint_pos: wp.array2d(dtype=wp.vec3),
+    tip_pos: wp.array2d(dtype=wp.vec3),
+    link_vel: wp.array2d(dtype=wp.vec3),
+    contact_force: wp.array2d(dtype=wp.vec3),
+    object_pos: wp.array(dtype=wp.vec3),
+    object_quat: wp.array(dtype=wp.quat),
+    gravity_dir: wp.array(dtype=wp.vec3),
+    grip_kgf: wp.array(dtype=wp.float32),
+):
+    """Per world, everything in the wrist frame (rotation of body 0, origin at its position): link
+    origins (N, L) [m] and linear velocities (N, L) [m/s] of bodies 1..L, fingertip points (N, T)
+    [m] (``tip_offset`` in body ``tip_body``), the object's position [m] and rotation (xyzw), gravity
+    [m/s^2], and the decision-mean contact force per collider (N, C) [N], ``force_sum *
+    inv_substeps`` with its magnitude capped at ``force_cap``; ``grip_kgf`` = sum of the capped
+    magnitudes / ``kgf`` (N per kgf)."""
+    w = wp.tid()
+    wrist = body_q[w, 0]
+    origin = wp.transform_get_translation(wrist)
+    rot = wp.transform_get_rotation(wrist)
+    for i in range(joint_pos.shape[1]):
+        joint_pos[w, i] = wp.quat_rotate_inv(rot, wp.transform_get_translation(body_q[w, i + 1]) - origin)
+        link_vel[w, i] = wp.quat_rotate_inv(rot, wp.spatial_top(body_qd[w, i + 1]))
+    for k in range(tip_pos.shape[1]):
+        tip = wp.transform_point(body_q[w, tip_body[k]], tip_offset[k])
+        tip_pos[w, k] = wp.quat_rotate_inv(rot, tip - origin)
+    obj = body_q[w, object_body]
+    object_pos[w] = wp.quat_rotate_inv(rot, wp.transform_get_translation(obj) - origin)
+    object_quat[w] = wp.quat_inverse(rot) * wp.transform_get_rotation(obj)
+    gravity_dir[w] = wp.quat_rotate_inv(rot, gravity)
+    total = float(0.0)
+    for c in range(contact_force.shape[1]):
+        f = wp.quat_rotate_inv(rot, force_sum[w, c] * inv_substeps)
+        f = f * wp.min(force_cap / wp.max(wp.length(f), 1.0e-12), 1.0)
+        contact_force[w, c] = f
+        total += wp.length(f)
+    grip_kgf[w] = total / kgf
+
+
+@wp.func
+def quat_from_rotvec(r: wp.vec3):
+    """Unit quaternion (xyzw) of the rotation vector ``r`` [rad] (series near 0)."""
+    angle = wp.length(r)
+    k = wp.where(angle > 1.0e-8, wp.sin(0.5 * angle) / wp.max(angle, 1.0e-12), 0.5 - angle * angle / 48.0)
+    return wp.quat(r[0] * k, r[1] * k, r[2] * k, wp.cos(0.5 * angle))
+
+
+@wp.kernel
+def integrate_wrist(
+    lin_acc: wp.array2d(dtype=wp.vec3),
+    ang_acc: wp.array2d(dtype=wp.vec3),
+    moving: wp.array(dtype=wp.uint8),
+    body_q: wp.array2d(dtype=wp.transform),
+    dt: float,
+    lin_vel: wp.array(dtype=wp.vec3),
+    ang_vel: wp.array(dtype=wp.vec3),
+    traj_pos: wp.array2d(dtype=wp.vec3),
+    traj_rot: wp.array2d(dtype=wp.quat),
+    traj_lin_vel: wp.array2d(dtype=wp.vec3),
+    traj_ang_vel: wp.array2d(dtype=wp.vec3),
+):
+    """Semi-implicit Euler of the wrist over the S physics steps of a decision (world frame): from
+    the current wrist pose (body 0), velocities [m/s, rad/s] gain ``acc * dt`` where ``moving``,
+    then pose advances by ``v * dt`` and ``exp(omega * dt)``. Writes the per-step trajectory (N, S)
+    and the final velocities (in place). Launch dim N."""
+    w = wp.tid()
+    x = body_q[w, 0]
+    p = wp.transform_get_translation(x)
+    q = wp.transform_get_rotation(x)
+    v = lin_vel[w]
+    om = ang_vel[w]
+    move = moving[w] != wp.uint8(0)
+    for s in range(traj_pos.shape[1]):
+        if move:
+            v = v + lin_acc[w, s] * dt
+            om = om + ang_acc[w, s] * dt
+        p = p + v * dt
+        q = wp.normalize(quat_from_rotvec(om * dt) * q)
+        traj_pos[w, s] = p
+        traj_rot[w, s] = q
+        traj_lin_vel[w, s] = v
+        traj_ang_vel[w, s] = om
+    lin_vel[w] = v
+    ang_vel[w] = om

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-__all__ = ["quat_apply", "quat_apply_inv", "quat_conj", "quat_from_rotvec", "quat_mul"]
+__all__ = ["quat_apply", "quat_apply_inv", "quat_conj", "quat_mul"]
 
 
 def quat_conj(q: torch.Tensor) -> torch.Tensor:
@@ -32,11 +32,3 @@ def quat_apply(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
 def quat_apply_inv(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     """Rotate vectors ``v`` (..., 3) by the inverse of unit quaternions ``q`` (..., 4)."""
     return quat_apply(quat_conj(q), v)
-
-
-def quat_from_rotvec(r: torch.Tensor) -> torch.Tensor:
-    """Unit quaternion (..., 4) of the rotation vector ``r`` (..., 3) [rad]."""
-    angle = r.norm(dim=-1, keepdim=True)
-    half = 0.5 * angle
-    k = torch.where(angle > 1e-8, torch.sin(half) / angle.clamp_min(1e-12), 0.5 - angle**2 / 48.0)
-    return torch.cat([r * k, torch.cos(half)], dim=-1)

@@ -39,7 +39,7 @@ from forcegrip_rl.sim.objects import (
     random_quaternions,
     sample_objects,
 )
-from forcegrip_rl.sim.rotations import quat_apply, quat_apply_inv, quat_mul
+from forcegrip_rl.sim.rotations import quat_apply, quat_mul
 
 __all__ = ["ContactOverflowError", "HandSimulator", "SimConfig"]
 
@@ -309,8 +309,8 @@ class HandSimulator:
         f = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float32, device=dev)  # noqa: E731
         self.dof_lower, self.dof_upper = f(spec.dof_lower), f(spec.dof_upper)
         self._init_pose = f(_open_pose(spec) if cfg.initial_pose == "open" else np.zeros(23))
-        self._tip_body = torch.as_tensor(spec.tip_body, device=dev)
-        self._tip_offset = f(spec.tip_offset)
+        self._wp_tip_body = wp.array(np.asarray(spec.tip_body, dtype=np.int32), dtype=wp.int32, device=self.device)
+        self._wp_tip_offset = wp.array(np.asarray(spec.tip_offset, dtype=np.float32), dtype=wp.vec3, device=self.device)
         self.max_delta = math.radians(cfg.max_delta_deg)
         self.hold_steps = int(round(cfg.hold_time / cfg.physics_dt))
         self.object_type = torch.zeros(n, dtype=torch.long, device=dev)
@@ -322,7 +322,6 @@ class HandSimulator:
         self.grip_kgf = torch.zeros(n, device=dev)
         self._decision_count = 0
         self._constants_ready = False
-        self._gravity_w = torch.tensor([0.0, 0.0, -GRAVITY], device=dev)
         self._variant_ids = torch.tensor(
             [self._variant_of_type.get(k, -1) for k in OBJECT_TYPES], dtype=torch.int32, device=dev
         )
@@ -341,6 +340,11 @@ class HandSimulator:
             self._mesh_inertia = f(inertia)
 
     # ------------------------------------------------------------------ views
+    @property
+    def body_q_array(self) -> wp.array:
+        """The current body poses as a Warp (N, bodies) ``transform`` array (world frame, no copy)."""
+        return self._views[id(self.state_0)][2]
+
     def _torch_state(self, st):
         n = self.num_worlds
         return (
@@ -632,34 +636,55 @@ class HandSimulator:
 
     # ------------------------------------------------------------------ outputs
     def _refresh_outputs(self) -> None:
-        cfg = self.cfg
-        jq, jqd, bq, bqd = self._torch_state(self.state_0)
-        B = self.bodies_per_world
+        """Recompute the wrist-frame outputs from the current state: one kernel, fresh tensors (a
+        caller may keep the previous decision's)."""
+        cfg, n, dev = self.cfg, self.num_worlds, self.torch_device
+        jq, jqd, bq, _ = self._torch_state(self.state_0)
+        B, L, T, C = self.bodies_per_world, self.bodies_per_world - 2, len(self._wp_tip_offset), len(self._capsules)
         hand_q = bq[:, : B - 1]
-        wrist_p, wrist_q = hand_q[:, 0, :3], hand_q[:, 0, 3:]
-        self.wrist_pos_w, self.wrist_quat_w = wrist_p, wrist_q
+        self.wrist_pos_w, self.wrist_quat_w = hand_q[:, 0, :3], hand_q[:, 0, 3:]
         self.body_pos_w, self.body_quat_w = hand_q[..., :3], hand_q[..., 3:]
-        wq = wrist_q[:, None, :]
-        rel = hand_q[:, 1:, :3] - wrist_p[:, None, :]
-        self.joint_pos = quat_apply_inv(wq, rel)
-        tb = self._tip_body
-        tip_w = hand_q[:, tb, :3] + quat_apply(hand_q[:, tb, 3:], self._tip_offset.expand(self.num_worlds, -1, -1))
-        self.tip_pos = quat_apply_inv(wq, tip_w - wrist_p[:, None, :])
+        ob = bq[:, self._obj_body]
+        self.object_pos_w, self.object_quat_w = ob[:, :3], ob[:, 3:]
         fc, fd = self._finger_coord, self._finger_dof
         self.dof_pos = jq[:, fc : fc + 23]
         self.dof_vel = jqd[:, fd : fd + 23]
-        self.link_vel = quat_apply_inv(wq, bqd[:, 1 : B - 1, :3])
         self.dof_target = self._t_target
-        ob = bq[:, self._obj_body]
-        self.object_pos_w, self.object_quat_w = ob[:, :3], ob[:, 3:]
-        self.object_pos = quat_apply_inv(wrist_q, ob[:, :3] - wrist_p)
-        self.object_quat = quat_mul(torch.cat([-wrist_q[:, :3], wrist_q[:, 3:]], -1), ob[:, 3:])
-        self.gravity_dir = quat_apply_inv(
-            wrist_q, self._gravity_w.expand(self.num_worlds, 3)
+        self.joint_pos = torch.empty(n, L, 3, device=dev)
+        self.tip_pos = torch.empty(n, T, 3, device=dev)
+        self.link_vel = torch.empty(n, L, 3, device=dev)
+        self.contact_force = torch.empty(n, C, 3, device=dev)
+        self.object_pos = torch.empty(n, 3, device=dev)
+        self.object_quat = torch.empty(n, 4, device=dev)
+        self.gravity_dir = torch.empty(n, 3, device=dev)
+        self.grip_kgf = torch.empty(n, device=dev)
+        v3 = lambda t: wp.from_torch(t, dtype=wp.vec3)  # noqa: E731
+        _, _, body_q, body_qd, _ = self._views[id(self.state_0)]
+        wp.launch(
+            kernels.hand_frame_outputs,
+            dim=n,
+            inputs=[
+                body_q,
+                body_qd,
+                self._force_sum,
+                self._wp_tip_body,
+                self._wp_tip_offset,
+                self._obj_body,
+                wp.vec3(0.0, 0.0, -GRAVITY),
+                1.0 / cfg.substeps,
+                cfg.force_cap,
+                GRAVITY,
+            ],
+            outputs=[
+                v3(self.joint_pos),
+                v3(self.tip_pos),
+                v3(self.link_vel),
+                v3(self.contact_force),
+                v3(self.object_pos),
+                wp.from_torch(self.object_quat, dtype=wp.quat),
+                v3(self.gravity_dir),
+                wp.from_torch(self.grip_kgf),
+            ],
+            device=self.device,
         )
-        f = quat_apply_inv(wq, self._t_force_sum / cfg.substeps)
-        mag = f.norm(dim=-1, keepdim=True)
-        f = f * torch.clamp(cfg.force_cap / mag.clamp_min(1e-12), max=1.0)
-        self.contact_force = f
-        self.grip_kgf = f.norm(dim=-1).sum(-1) / GRAVITY
         self.held = self._t_hold_left > 0

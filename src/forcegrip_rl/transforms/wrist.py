@@ -5,9 +5,10 @@ from __future__ import annotations
 import math
 
 import torch
+import warp as wp
 from torchrl.envs import Transform
 
-from forcegrip_rl.sim.rotations import quat_from_rotvec, quat_mul
+from forcegrip_rl.sim.kernels import integrate_wrist
 from forcegrip_rl.transforms.trigger import _reset_mask
 
 __all__ = ["WristMotion"]
@@ -57,19 +58,23 @@ class WristMotion(Transform):
         sim = self._sim
         n, S, dt = sim.num_worlds, sim.cfg.substeps, sim.cfg.physics_dt
         gen, dev = self.parent.base_env.generator, sim.torch_device
-        moving = (~sim.held)[:, None]
+        moving = ~sim.held
         lin = self._random_vectors((n, S), self.max_lin_acc, gen, dev)
         ang = self._random_vectors((n, S), self.max_ang_acc, gen, dev)
-        p, q = sim.wrist_pos_w.clone(), sim.wrist_quat_w.clone()
+        v3 = lambda t: wp.from_torch(t, dtype=wp.vec3)  # noqa: E731
         traj = sim.wrist_traj
-        for s in range(S):  # S = 4 physics steps, batched over worlds
-            self._v = torch.where(moving, self._v + lin[:, s] * dt, self._v)
-            self._w = torch.where(moving, self._w + ang[:, s] * dt, self._w)
-            p = p + self._v * dt
-            q = quat_mul(quat_from_rotvec(self._w * dt), q)
-            q = q / q.norm(dim=-1, keepdim=True)
-            traj["pos"][:, s] = p
-            traj["quat"][:, s] = q
-            traj["lin_vel"][:, s] = self._v
-            traj["ang_vel"][:, s] = self._w
+        wp.launch(
+            integrate_wrist,
+            dim=n,
+            inputs=[v3(lin), v3(ang), wp.from_torch(moving.view(torch.uint8), dtype=wp.uint8), sim.body_q_array, dt],
+            outputs=[
+                v3(self._v),
+                v3(self._w),
+                v3(traj["pos"]),
+                wp.from_torch(traj["quat"], dtype=wp.quat),
+                v3(traj["lin_vel"]),
+                v3(traj["ang_vel"]),
+            ],
+            device=sim.device,
+        )
         return tensordict
