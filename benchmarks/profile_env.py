@@ -1,4 +1,6 @@
-"""Where an env decision's time goes: simulator step, sensors, one partial reset, full env step.
+"""Where an env decision's time goes: simulator step, sensors, one simulator reset, a partial env
+reset of 5 % of the worlds, and the full env step with no world ending its episode (the reset path
+still runs every decision, with an all-False mask: see ``ForceGripTransformedEnv``).
 
 python benchmarks/profile_env.py --worlds 8192 --decisions 60
 """
@@ -49,6 +51,12 @@ def main():
     tr = env.transform
     one = torch.zeros(n, dtype=torch.bool, device=env.device)
     one[0] = True
+    some = torch.arange(n, device=env.device)[:, None] % 20 == 0  # 5 % of the worlds
+
+    def env_reset_some():
+        x = td.clone(False)
+        x.set("_reset", some)
+        env.reset(x, select_reset_only=True)
     r = {
         "worlds": n,
         "sim_step_ms": timed(lambda: sim.step(action), args.decisions, dev, "sim_step"),
@@ -56,6 +64,7 @@ def main():
         "surface_sensors_ms": timed(lambda: tr[4]._write(td.clone(False)), args.decisions, dev, "surface"),
         "base_observe_ms": timed(base._observe, args.decisions, dev, "observe"),
         "sim_reset_one_world_ms": timed(lambda: sim.reset(one), 10, dev, "reset_one"),
+        "env_reset_5pct_ms": timed(env_reset_some, 10, dev, "env_reset_5pct"),
     }
 
     def env_step():
@@ -63,7 +72,7 @@ def main():
         td["action"] = action
         _, td = env.step_and_maybe_reset(td)
 
-    r["env_step_no_resets_ms"] = timed(env_step, args.decisions, dev, "env_step_no_resets")
+    r["env_step_no_world_resets_ms"] = timed(env_step, args.decisions, dev, "env_step_no_world_resets")
     print(json.dumps(r), flush=True)
 
 

@@ -263,3 +263,31 @@ def test_mesh_object_for_unseen_shapes(flexion_mask):
         td["action"] = a
         td = env.step(td)["next"]
     assert torch.all(td["grip_kgf"] > 0.05), td["grip_kgf"]
+
+
+def test_decision_loop_reads_nothing_back_but_the_action_check(monkeypatch):
+    """On a GPU every host read of a device tensor drains the queue. Between overflow checks a
+    decision (step + partial reset of the done worlds) makes exactly one: the NaN-action check."""
+    env = make_env(EnvConfig(curriculum="C6", episode_length=4), num_envs=3, seed=3)
+    td = env.reset()
+    for _ in range(2):
+        td["action"] = env.action_spec.rand()
+        _, td = env.step_and_maybe_reset(td)
+    reads = []
+    for name in ("__bool__", "item", "tolist", "__int__", "__float__", "numpy", "cpu", "nonzero"):
+        orig = getattr(torch.Tensor, name)
+
+        def counted(self, *a, _orig=orig, _name=name, **k):
+            reads.append(_name)
+            return _orig(self, *a, **k)
+
+        monkeypatch.setattr(torch.Tensor, name, counted)
+    sim = env.base_env.sim
+    for _ in range(6):  # resets at decisions 4 of each world's episode
+        assert sim._decision_count % sim.cfg.overflow_check_every != 0
+        td["action"] = env.action_spec.rand()
+        out, td = env.step_and_maybe_reset(td)
+        assert reads == ["__bool__"], reads
+        reads.clear()
+    monkeypatch.undo()
+    assert bool(out["next", "done"].any())  # the loop did reset worlds
