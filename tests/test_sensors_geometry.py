@@ -441,3 +441,21 @@ def test_world_selection_updates_only_the_selected_worlds():
     assert torch.equal(dist1[[0, 2]], dist0[[0, 2]]) and torch.equal(occ1[[0, 2]], occ0[[0, 2]])
     assert torch.all(dist1[1] > dist0[1] + 0.2) and occ1[1].sum() < occ0[1].sum()
     torch.testing.assert_close(dist1[1], cps(body_q, obj)[2][1])  # same as sensing every world
+
+
+@pytest.mark.parametrize(
+    "obj_type, size",
+    [(OBJ_ELLIPSOID, (0.05, 0.03, 0.02)), (OBJ_BOX, (0.05, 0.03, 0.02)), (OBJ_CYLINDER, (0.03, 0.0, 0.06))],
+)
+def test_voxel_bounding_sphere_shortcut_matches_the_surface_distance(obj_type, size):
+    """Cells far from the object skip the surface query; every cell must still read
+    clamp(1 - d / r, 0, 1) with d the closest-point sensor's distance (which never skips)."""
+    rng = np.random.default_rng(11)
+    cells = rng.uniform(-0.12, 0.12, (400, 3))
+    r = rng.uniform(0.003, 0.03, 400)
+    body_q = torch.tensor([[[0.0, 0, 0, 0, 0, 0, 1]]], dtype=torch.float32)
+    obj = objects(obj_type, np.asarray(size), np.array([[0.0, 0, 0, 0, 0, 0, 1]]))
+    occ = VoxelSensor(0, cells, r, 1, DEVICE)(body_q, obj).numpy()[0]
+    dist = ClosestPointSensor(np.zeros(400, int), cells, 1, DEVICE)(body_q, obj)[2].numpy()[0]
+    np.testing.assert_allclose(occ, np.clip(1 - dist / r, 0, 1), atol=1e-6)
+    assert (occ == 0).sum() > 100 and ((occ > 0) & (occ < 1)).sum() > 5

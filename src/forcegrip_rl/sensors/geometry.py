@@ -30,6 +30,7 @@ __all__ = [
     "cylinder_surface",
     "ellipsoid_surface",
     "mesh_surface",
+    "object_bound_radius",
     "object_surface",
 ]
 
@@ -244,6 +245,20 @@ def mesh_surface(p: wp.vec3, mesh_id: wp.uint64, max_dist: float):
     if res.sign >= 0.0 and d > MESH_NORMAL_EPS:
         n = (p - q) / d
     return _surface_point(q, n, wp.where(res.sign < 0.0, -d, d))
+
+
+@wp.func
+def object_bound_radius(obj_type: wp.int32, size: wp.vec3):
+    """Radius [m] of a sphere about the object-frame origin that holds the primitive (-1 for a
+    mesh: no bound). A point farther than ``radius + r`` from the origin is farther than r from
+    the object."""
+    if obj_type == OBJ_BOX:
+        return wp.length(size)
+    if obj_type == OBJ_CYLINDER:
+        return wp.sqrt(size[0] * size[0] + size[2] * size[2])
+    if obj_type == OBJ_MESH:
+        return -1.0
+    return wp.max(size[0], wp.max(size[1], size[2]))
 
 
 @wp.func

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 import warp as wp
 
-from forcegrip_rl.sensors.geometry import object_surface
+from forcegrip_rl.sensors.geometry import object_bound_radius, object_surface
 
 wp.set_module_options({"enable_backward": False})  # forward-only sensors
 
@@ -103,6 +103,10 @@ def voxel_occupancy_kernel(
     if active[w] == wp.uint8(0):
         return
     p = _query_in_object(body_q, obj_pose, w, cell_body[c], cell_offset[c])
+    bound = object_bound_radius(obj_type[w], obj_size[w])
+    if bound >= 0.0 and wp.length(p) - bound >= cell_range[c]:
+        occupancy[w, c] = 0.0  # the object is at least r away (bounding sphere): no surface query
+        return
     hit = object_surface(p, obj_type[w], obj_size[w], mesh_id, max_dist)
     occupancy[w, c] = wp.clamp(1.0 - wp.max(hit.sdf, 0.0) / cell_range[c], 0.0, 1.0)
 
