@@ -86,10 +86,10 @@ class ForceGripEnv(EnvBase):
             self._obj_type, self._obj_size, self._obj_pose, self._mesh.id if self._mesh is not None else 0
         )
 
-    def body_q_view(self) -> torch.Tensor:
-        """The simulator's body poses (N, bodies, 7) [m, xyzw], world frame (a view, no copy)."""
-        s = self.sim
-        return s._torch_state(s.state_0)[2]
+    def body_q_view(self):
+        """The simulator's body poses as a Warp (N, bodies) ``transform`` array [m, xyzw], world
+        frame (a view, no copy)."""
+        return self.sim.body_q_array
 
     def object_geometry(self) -> ObjectGeometry:
         """The current objects for the geometry sensors (type, size, world pose), updated in place."""

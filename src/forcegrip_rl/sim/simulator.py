@@ -141,7 +141,8 @@ def _open_pose(spec: HandSpec) -> np.ndarray:
 class HandSimulator:
     """N worlds of the ForceGrip hand and one object each. See the module docstring for timing and frames.
 
-    Outputs (attributes, refreshed after :meth:`step` / :meth:`reset`; shapes with N worlds):
+    Outputs (attributes, refreshed after :meth:`step` / :meth:`reset`; shapes with N worlds; views
+    and buffers overwritten in place by the next refresh: clone to keep a value):
         joint_pos (N, 17, 3): joint origins (child-bone origins) in the wrist frame [m].
         tip_pos (N, 5, 3): fingertips (Thumb..Pinky) in the wrist frame [m].
         dof_pos, dof_vel, dof_acc (N, 23): DoF angles [rad], velocities [rad/s], accelerations over the
@@ -265,6 +266,15 @@ class HandSimulator:
                 st.body_qd.reshape((n, B)),
                 st.body_f.reshape((n, B)),
             )
+        self._torch_views = {
+            id(st): (
+                wp.to_torch(st.joint_q).view(n, C),
+                wp.to_torch(st.joint_qd).view(n, D),
+                wp.to_torch(st.body_q).view(n, B, 7),
+                wp.to_torch(st.body_qd).view(n, B, 6),
+            )
+            for st in (self.state_0, self.state_1)
+        }
         # torch views of Newton's arrays
         self._t_target = wp.to_torch(self.control.joint_target_q).view(n, C)[
             :, self._finger_coord : self._finger_coord + 23
@@ -318,8 +328,27 @@ class HandSimulator:
         self.object_spawn_pos = torch.zeros(n, 3, device=dev)
         self.last_delta = torch.zeros(n, 23, device=dev)
         self.dof_acc = torch.zeros(n, 23, device=dev)
-        self.contact_force = torch.zeros(n, len(self._capsules), 3, device=dev)
+        # wrist-frame outputs, written by the hand_frame_outputs kernel (torch buffers, Warp views)
+        L, T, C = B - 2, len(spec.tip_offset), len(self._capsules)
+        self.joint_pos = torch.zeros(n, L, 3, device=dev)
+        self.tip_pos = torch.zeros(n, T, 3, device=dev)
+        self.link_vel = torch.zeros(n, L, 3, device=dev)
+        self.contact_force = torch.zeros(n, C, 3, device=dev)
+        self.object_pos = torch.zeros(n, 3, device=dev)
+        self.object_quat = torch.zeros(n, 4, device=dev)
+        self.gravity_dir = torch.zeros(n, 3, device=dev)
         self.grip_kgf = torch.zeros(n, device=dev)
+        v3 = lambda t: wp.from_torch(t, dtype=wp.vec3)  # noqa: E731
+        self._output_arrays = [
+            v3(self.joint_pos),
+            v3(self.tip_pos),
+            v3(self.link_vel),
+            v3(self.contact_force),
+            v3(self.object_pos),
+            wp.from_torch(self.object_quat, dtype=wp.quat),
+            v3(self.gravity_dir),
+            wp.from_torch(self.grip_kgf),
+        ]
         self._decision_count = 0
         self._constants_ready = False
         self._variant_ids = torch.tensor(
@@ -346,13 +375,9 @@ class HandSimulator:
         return self._views[id(self.state_0)][2]
 
     def _torch_state(self, st):
-        n = self.num_worlds
-        return (
-            wp.to_torch(st.joint_q).view(n, self.coords_per_world),
-            wp.to_torch(st.joint_qd).view(n, self.dofs_per_world),
-            wp.to_torch(st.body_q).view(n, self.bodies_per_world, 7),
-            wp.to_torch(st.body_qd).view(n, self.bodies_per_world, 6),
-        )
+        """(joint_q (N, coords), joint_qd (N, dofs), body_q (N, B, 7), body_qd (N, B, 6)) torch views
+        of state ``st`` (made once per state)."""
+        return self._torch_views[id(st)]
 
     # ------------------------------------------------------------------ reset
     @torch.no_grad()
@@ -636,11 +661,10 @@ class HandSimulator:
 
     # ------------------------------------------------------------------ outputs
     def _refresh_outputs(self) -> None:
-        """Recompute the wrist-frame outputs from the current state: one kernel, fresh tensors (a
-        caller may keep the previous decision's)."""
-        cfg, n, dev = self.cfg, self.num_worlds, self.torch_device
+        """Recompute the outputs from the current state (wrist-frame ones: one kernel, in place)."""
+        cfg = self.cfg
         jq, jqd, bq, _ = self._torch_state(self.state_0)
-        B, L, T, C = self.bodies_per_world, self.bodies_per_world - 2, len(self._wp_tip_offset), len(self._capsules)
+        B = self.bodies_per_world
         hand_q = bq[:, : B - 1]
         self.wrist_pos_w, self.wrist_quat_w = hand_q[:, 0, :3], hand_q[:, 0, 3:]
         self.body_pos_w, self.body_quat_w = hand_q[..., :3], hand_q[..., 3:]
@@ -650,19 +674,10 @@ class HandSimulator:
         self.dof_pos = jq[:, fc : fc + 23]
         self.dof_vel = jqd[:, fd : fd + 23]
         self.dof_target = self._t_target
-        self.joint_pos = torch.empty(n, L, 3, device=dev)
-        self.tip_pos = torch.empty(n, T, 3, device=dev)
-        self.link_vel = torch.empty(n, L, 3, device=dev)
-        self.contact_force = torch.empty(n, C, 3, device=dev)
-        self.object_pos = torch.empty(n, 3, device=dev)
-        self.object_quat = torch.empty(n, 4, device=dev)
-        self.gravity_dir = torch.empty(n, 3, device=dev)
-        self.grip_kgf = torch.empty(n, device=dev)
-        v3 = lambda t: wp.from_torch(t, dtype=wp.vec3)  # noqa: E731
         _, _, body_q, body_qd, _ = self._views[id(self.state_0)]
         wp.launch(
             kernels.hand_frame_outputs,
-            dim=n,
+            dim=self.num_worlds,
             inputs=[
                 body_q,
                 body_qd,
@@ -675,16 +690,7 @@ class HandSimulator:
                 cfg.force_cap,
                 GRAVITY,
             ],
-            outputs=[
-                v3(self.joint_pos),
-                v3(self.tip_pos),
-                v3(self.link_vel),
-                v3(self.contact_force),
-                v3(self.object_pos),
-                wp.from_torch(self.object_quat, dtype=wp.quat),
-                v3(self.gravity_dir),
-                wp.from_torch(self.grip_kgf),
-            ],
+            outputs=self._output_arrays,
             device=self.device,
         )
         self.held = self._t_hold_left > 0

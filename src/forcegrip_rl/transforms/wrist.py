@@ -32,49 +32,51 @@ class WristMotion(Transform):
         self.max_ang_acc = math.radians(max_ang_acc_deg)
         self._v = None
         self._w = None
+        self._arrays = None  # Warp views of the kernel's buffers, made at the first reset
 
     @property
     def _sim(self):
         return self.parent.base_env.sim
 
-    def _random_vectors(self, shape, magnitude, gen, device):
-        d = torch.randn(*shape, 3, generator=gen, device=device)
+    @staticmethod
+    def _random_vectors(out, magnitude, gen):
+        """Fill ``out`` (..., 3) with vectors of uniform direction and magnitude U(0, magnitude)."""
+        d = torch.randn(out.shape, generator=gen, device=out.device)
         d = d / d.norm(dim=-1, keepdim=True).clamp_min(1e-9)
-        return d * (magnitude * torch.rand(*shape, 1, generator=gen, device=device))
+        torch.mul(d, magnitude * torch.rand(*out.shape[:-1], 1, generator=gen, device=out.device), out=out)
 
     def _reset(self, tensordict, tensordict_reset):
         n, dev = tensordict_reset.batch_size[0], tensordict_reset.device
         mask = _reset_mask(tensordict, tensordict_reset)[:, None]
         if self._v is None or self._v.shape[0] != n:
-            self._v = torch.zeros(n, 3, device=dev)
-            self._w = torch.zeros(n, 3, device=dev)
-        self._v = self._v.masked_fill(mask, 0.0)
-        self._w = self._w.masked_fill(mask, 0.0)
+            S = self._sim.cfg.substeps
+            self._v, self._w = torch.zeros(n, 3, device=dev), torch.zeros(n, 3, device=dev)
+            self._lin, self._ang = torch.zeros(n, S, 3, device=dev), torch.zeros(n, S, 3, device=dev)
+            self._moving = torch.zeros(n, dtype=torch.uint8, device=dev)
+            traj = self._sim.wrist_traj
+            v3 = lambda t: wp.from_torch(t, dtype=wp.vec3)  # noqa: E731
+            self._arrays = (
+                [v3(self._lin), v3(self._ang), wp.from_torch(self._moving, dtype=wp.uint8)],
+                [v3(self._v), v3(self._w), v3(traj["pos"]), wp.from_torch(traj["quat"], dtype=wp.quat)]
+                + [v3(traj["lin_vel"]), v3(traj["ang_vel"])],
+            )
+        self._v.masked_fill_(mask, 0.0)
+        self._w.masked_fill_(mask, 0.0)
         return tensordict_reset
 
     def _inv_call(self, tensordict):
         if not self.enabled:
             return tensordict
-        sim = self._sim
-        n, S, dt = sim.num_worlds, sim.cfg.substeps, sim.cfg.physics_dt
-        gen, dev = self.parent.base_env.generator, sim.torch_device
-        moving = ~sim.held
-        lin = self._random_vectors((n, S), self.max_lin_acc, gen, dev)
-        ang = self._random_vectors((n, S), self.max_ang_acc, gen, dev)
-        v3 = lambda t: wp.from_torch(t, dtype=wp.vec3)  # noqa: E731
-        traj = sim.wrist_traj
+        sim, gen = self._sim, self.parent.base_env.generator
+        self._random_vectors(self._lin, self.max_lin_acc, gen)
+        self._random_vectors(self._ang, self.max_ang_acc, gen)
+        torch.logical_not(sim.held, out=self._moving.view(torch.bool))
+        inputs, outputs = self._arrays
         wp.launch(
             integrate_wrist,
-            dim=n,
-            inputs=[v3(lin), v3(ang), wp.from_torch(moving.view(torch.uint8), dtype=wp.uint8), sim.body_q_array, dt],
-            outputs=[
-                v3(self._v),
-                v3(self._w),
-                v3(traj["pos"]),
-                wp.from_torch(traj["quat"], dtype=wp.quat),
-                v3(traj["lin_vel"]),
-                v3(traj["ang_vel"]),
-            ],
+            dim=sim.num_worlds,
+            inputs=[*inputs, sim.body_q_array, sim.cfg.physics_dt],
+            outputs=outputs,
             device=sim.device,
         )
         return tensordict
