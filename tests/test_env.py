@@ -216,8 +216,9 @@ def test_curriculum_phases_enable_exactly_their_factors(name, expected):
 
 
 def test_phase_behaviour_in_env():
-    """P1: the wrist never moves; P3: it moves once the object is released."""
-    env = make_env(EnvConfig(curriculum="C1", schedule=(2, 2)), num_envs=2)
+    """P1: the wrist never moves; P3: it moves once the object is released (no early termination,
+    which would restart a world's wrist at the origin)."""
+    env = make_env(EnvConfig(curriculum="C1", schedule=(2, 2), termination_distance=10.0), num_envs=2)
     sim = env.base_env.sim
     env.reset()
     p0 = sim.wrist_pos_w.clone()
@@ -266,8 +267,9 @@ def test_mesh_object_for_unseen_shapes(flexion_mask):
 
 
 def test_decision_loop_reads_nothing_back_but_the_action_check(monkeypatch):
-    """On a GPU every host read of a device tensor drains the queue. Between overflow checks a
-    decision (step + partial reset of the done worlds) makes exactly one: the NaN-action check."""
+    """On a GPU every host read of a device tensor drains the queue, and so does every copy of host
+    data to the device. Between overflow checks a decision (step + partial reset of the done
+    worlds) makes one read, the NaN-action check, and no host-to-device copy."""
     env = make_env(EnvConfig(curriculum="C6", episode_length=4), num_envs=3, seed=3)
     td = env.reset()
     for _ in range(2):
@@ -282,6 +284,21 @@ def test_decision_loop_reads_nothing_back_but_the_action_check(monkeypatch):
             return _orig(self, *a, **k)
 
         monkeypatch.setattr(torch.Tensor, name, counted)
+    import sys
+
+    import numpy as np
+
+    for name in ("tensor", "as_tensor"):
+        orig = getattr(torch, name)
+
+        def created(data, *a, _orig=orig, _name=name, **k):
+            caller = sys._getframe(1).f_code.co_filename
+            # host data becomes a host-to-device copy on a GPU (Warp's CPU-only zero-copy views aside)
+            if isinstance(data, (list, tuple, int, float, bool, np.ndarray)) and "warp" not in caller:
+                reads.append(_name)
+            return _orig(data, *a, **k)
+
+        monkeypatch.setattr(torch, name, created)
     sim = env.base_env.sim
     for _ in range(6):  # resets at decisions 4 of each world's episode
         assert sim._decision_count % sim.cfg.overflow_check_every != 0

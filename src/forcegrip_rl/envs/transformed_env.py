@@ -37,4 +37,8 @@ class ForceGripTransformedEnv(TransformedEnv):
             return super()._reset_proc_data(tensordict, tensordict_reset)
         reset = tensordict.pop("_reset").reshape(tensordict.shape)
         fresh = tensordict_reset.exclude("_reset")
+        written = set(fresh.keys(True, True))
+        for key in tensordict.keys(True, True):
+            if key not in written:  # e.g. the last action: kept (TorchRL would zero it, via a host copy)
+                fresh.set(key, tensordict.get(key))
         return tensordict.where(~reset, other=fresh, out=tensordict, pad=0, update_batch_size=True)

@@ -25,10 +25,10 @@ from forcegrip_rl.sim.rotations import quat_apply_inv
 __all__ = [
     "OBJECT_TYPES",
     "ObjectConfig",
+    "ObjectSampler",
     "add_object",
     "object_inertia",
     "random_quaternions",
-    "sample_objects",
     "support_extent",
 ]
 
@@ -156,38 +156,44 @@ def object_inertia(obj_type: torch.Tensor, size: torch.Tensor, mass: float, mesh
     return out
 
 
-def sample_objects(
-    n: int, cfg: ObjectConfig, generator: torch.Generator, device
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Draw ``n`` objects: (type (n,) int64, size (n, 3) [m], position (n, 3) wrist frame [m],
-    rotation (n, 4) xyzw in the wrist frame)."""
-    type_ids = torch.tensor([OBJECT_TYPES.index(t) for t in cfg.types], device=device)
-    pick = torch.randint(len(cfg.types), (n,), generator=generator, device=device)
-    obj_type = type_ids[pick]
-    lo, hi = cfg.scale_range
-    scale = lo + (hi - lo) * torch.rand(n, 3, generator=generator, device=device)
-    size = cfg.base_half_size * scale
-    if cfg.fixed_size is not None:
-        size = torch.tensor(cfg.fixed_size, dtype=size.dtype, device=device).expand(n, 3).clone()
-    size[:, 1] = torch.where(obj_type == 2, size[:, 0], size[:, 1])  # tied radial scale
-    if cfg.mesh is not None:
-        half = torch.as_tensor(np.ptp(np.asarray(cfg.mesh.vertices), axis=0) / 2.0, dtype=size.dtype, device=device)
-        size = torch.where((obj_type == 3)[:, None], half.expand_as(size), size)
-    if cfg.random_rotation:
-        quat = random_quaternions(n, generator, device)
-    else:
-        quat = torch.tensor([0.0, 0.0, 0.0, 1.0], device=device).repeat(n, 1)
-    omin = torch.tensor(cfg.offset_min, device=device)
-    omax = torch.tensor(cfg.offset_max, device=device)
-    pos = (
-        torch.tensor(cfg.base_position, device=device)
-        + omin
-        + (omax - omin) * torch.rand(n, 3, generator=generator, device=device)
-    )
-    up = torch.tensor([0.0, 1.0, 0.0], device=device)
-    top = pos[:, 1] + support_extent(obj_type, size, quat, up)
-    pos[:, 1] -= (top - cfg.palm_clearance_y).clamp_min(0.0)
-    return obj_type, size, pos, quat
+class ObjectSampler:
+    """Draws the objects of new episodes from ``cfg`` on ``device``. Its constants are copied to
+    the device once: a host-to-device copy per reset would synchronize the GPU stream."""
+
+    def __init__(self, cfg: ObjectConfig, device):
+        f = lambda x: torch.as_tensor(np.asarray(x, dtype=np.float32), device=device)  # noqa: E731
+        self.cfg = cfg
+        self.type_ids = torch.tensor([OBJECT_TYPES.index(t) for t in cfg.types], device=device)
+        self.fixed_size = None if cfg.fixed_size is None else f(cfg.fixed_size)
+        self.mesh_half = None if cfg.mesh is None else f(np.ptp(np.asarray(cfg.mesh.vertices), axis=0) / 2.0)
+        self.identity = f([0.0, 0.0, 0.0, 1.0])
+        self.offset_min, self.offset_max = f(cfg.offset_min), f(cfg.offset_max)
+        self.base_position = f(cfg.base_position)
+        self.up = f([0.0, 1.0, 0.0])
+
+    def __call__(self, n: int, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Draw ``n`` objects: (type (n,) int64, size (n, 3) [m], position (n, 3) wrist frame [m],
+        rotation (n, 4) xyzw in the wrist frame)."""
+        cfg, device = self.cfg, self.type_ids.device
+        pick = torch.randint(len(cfg.types), (n,), generator=generator, device=device)
+        obj_type = self.type_ids[pick]
+        lo, hi = cfg.scale_range
+        scale = lo + (hi - lo) * torch.rand(n, 3, generator=generator, device=device)
+        size = cfg.base_half_size * scale
+        if self.fixed_size is not None:
+            size = self.fixed_size.expand(n, 3).clone()
+        size[:, 1] = torch.where(obj_type == 2, size[:, 0], size[:, 1])  # tied radial scale
+        if self.mesh_half is not None:
+            size = torch.where((obj_type == 3)[:, None], self.mesh_half.expand_as(size), size)
+        if cfg.random_rotation:
+            quat = random_quaternions(n, generator, device)
+        else:
+            quat = self.identity.expand(n, 4).clone()
+        span = self.offset_max - self.offset_min
+        pos = self.base_position + self.offset_min + span * torch.rand(n, 3, generator=generator, device=device)
+        top = pos[:, 1] + support_extent(obj_type, size, quat, self.up)
+        pos[:, 1] -= (top - cfg.palm_clearance_y).clamp_min(0.0)
+        return obj_type, size, pos, quat
 
 
 def collision_bounds(obj_type: torch.Tensor, size: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

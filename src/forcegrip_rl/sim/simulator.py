@@ -33,11 +33,11 @@ from forcegrip_rl.sim.hand import HandConfig, add_hand
 from forcegrip_rl.sim.objects import (
     OBJECT_TYPES,
     ObjectConfig,
+    ObjectSampler,
     add_object,
     collision_bounds,
     object_inertia,
     random_quaternions,
-    sample_objects,
 )
 from forcegrip_rl.sim.rotations import quat_apply, quat_mul
 
@@ -323,6 +323,7 @@ class HandSimulator:
         self._wp_tip_offset = wp.array(np.asarray(spec.tip_offset, dtype=np.float32), dtype=wp.vec3, device=self.device)
         self.max_delta = math.radians(cfg.max_delta_deg)
         self.hold_steps = int(round(cfg.hold_time / cfg.physics_dt))
+        self._sample_objects = ObjectSampler(cfg.object, dev)
         self.object_type = torch.zeros(n, dtype=torch.long, device=dev)
         self.object_size = torch.zeros(n, 3, device=dev)
         self.object_spawn_pos = torch.zeros(n, 3, device=dev)
@@ -391,11 +392,9 @@ class HandSimulator:
             mask = torch.ones(n, dtype=torch.bool, device=dev)
         mask = mask.to(device=dev, dtype=torch.bool).reshape(n)
         g = self.generator
-        obj_type, size, pos, quat = sample_objects(n, cfg.object, g, dev)
+        obj_type, size, pos, quat = self._sample_objects(n, g)
         wrist_q = (
-            random_quaternions(n, g, dev)
-            if cfg.random_wrist_rotation
-            else torch.tensor([0.0, 0.0, 0.0, 1.0], device=dev).repeat(n, 1)
+            random_quaternions(n, g, dev) if cfg.random_wrist_rotation else self._sample_objects.identity.expand(n, 4)
         )
         noise = (torch.rand(n, 23, generator=g, device=dev) * 2.0 - 1.0) * math.radians(cfg.initial_noise_deg)
         dof0 = torch.clamp(self._init_pose + noise, self.dof_lower, self.dof_upper)

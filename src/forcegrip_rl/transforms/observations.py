@@ -41,8 +41,9 @@ class FlatObservation(Transform):
         for key, size, vec3 in FLAT_LAYOUT:
             x = td.get(key).reshape(n, size)
             if self.frame == "unity":
-                if vec3:
-                    x = x.view(n, -1, 3) * torch.tensor([-1.0, 1.0, 1.0], device=x.device)
+                if vec3:  # in-place sign flip on a copy: no host-to-device constant per call
+                    x = x.view(n, -1, 3).clone()
+                    x[..., 0] *= -1.0
                 elif key == ("obs", "hand"):  # positions (66) and link velocities (51) are 3-vectors
                     x = x.clone()
                     x[:, 0:66:3] *= -1.0
