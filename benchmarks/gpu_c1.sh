@@ -1,22 +1,42 @@
 #!/usr/bin/env bash
 # One GPU call's worth of issue-4 work: C1 training slice (checkpointing), then Table-2 metrics and
-# the can squeeze on the latest checkpoint. Results land in $OUT (or ./gpu_out): log.csv, eval/.
+# the can squeeze on the latest checkpoint. Results land in $OUT (or ./gpu_out): log.csv, train.txt,
+# eval/, and the latest checkpoint in 15 MB pieces (epoch_XXXXXX.pt.part.NN) so that it comes back
+# through the device tool's 16 MiB-per-file limit.
 #   bash benchmarks/gpu_c1.sh [TRAIN_SECONDS] [RUN_DIR]
 # Re-running with the same RUN_DIR resumes the run (exactly, from its last periodic checkpoint).
+# A later session continues from the pieces: copy them (and log.csv) into a folder, e.g. .c1ckpt/,
+# that the call carries, and set CKPT_IN=.c1ckpt; they are joined into RUN_DIR/checkpoints first.
+# EXTRA (more --set overrides), EVAL_EPISODES (default 4096) and SQUEEZE_EPISODES (per level, default
+# 64) serve small CPU trials of this script.
 set -uo pipefail
 secs=${1:-300}
 run=${2:-/tmp/runs/c1gpu}
 out=${OUT:-gpu_out}
 mkdir -p "$out/eval"
 root=$(dirname "$run"); name=$(basename "$run")
+if [ -n "${CKPT_IN:-}" ] && ! ls "$run"/checkpoints/epoch_*.pt >/dev/null 2>&1; then
+  first=$(ls "$CKPT_IN"/epoch_*.pt.part.* 2>/dev/null | head -1)
+  if [ -z "$first" ]; then echo "gpu_c1: no epoch_*.pt.part.* in $CKPT_IN" >&2; exit 2; fi
+  ckpt=$(basename "${first%.part.*}")
+  mkdir -p "$run/checkpoints"
+  cat "$CKPT_IN/$ckpt".part.* >"$run/checkpoints/$ckpt" || exit 2
+  [ -f "$CKPT_IN/log.csv" ] && cp "$CKPT_IN/log.csv" "$run/log.csv"
+  echo "gpu_c1: resuming from $ckpt (carried in $CKPT_IN)"
+fi
+# shellcheck disable=SC2086  # EXTRA is a list of words
 if ls "$run"/checkpoints/epoch_*.pt >/dev/null 2>&1; then
-  timeout "$secs" python -m forcegrip_rl.recipes.ppo --resume "$run" --wandb disabled --set run.progress=false >"$out/train.txt" 2>&1
+  timeout "$secs" python -m forcegrip_rl.recipes.ppo --resume "$run" --wandb disabled --set run.progress=false \
+    ${EXTRA:-} >"$out/train.txt" 2>&1
 else
   timeout "$secs" python -m forcegrip_rl.recipes.ppo recipes/c1.toml --set "run.root='$root'" --set "run.name='$name'" \
     --set "env.schedule=[30,15]" --set run.epochs=300 --set run.checkpoint_every=10 --wandb disabled \
-    --set run.progress=false >"$out/train.txt" 2>&1
+    --set run.progress=false ${EXTRA:-} >"$out/train.txt" 2>&1
 fi
 cp "$run/log.csv" "$out/log.csv"
-python -m forcegrip_rl.recipes.evaluate --checkpoint "$run" --episodes 4096 --out "$out/eval" 2>&1 | grep -v '^Module' | tail -4
-python -m forcegrip_rl.recipes.evaluate --checkpoint "$run" --can-squeeze --levels 11 --episodes 64 --out "$out/eval" 2>&1 | grep -v '^Module' | tail -4
+latest=$(ls "$run"/checkpoints/epoch_*.pt | tail -1)
+split -b 15000000 -d "$latest" "$out/$(basename "$latest").part."
+episodes=${EVAL_EPISODES:-4096}
+python -m forcegrip_rl.recipes.evaluate --checkpoint "$run" --episodes "$episodes" --out "$out/eval" 2>&1 | grep -v '^Module' | tail -4
+python -m forcegrip_rl.recipes.evaluate --checkpoint "$run" --can-squeeze --levels 11 --episodes "${SQUEEZE_EPISODES:-64}" --out "$out/eval" 2>&1 | grep -v '^Module' | tail -4
 ls "$out" "$out/eval"
