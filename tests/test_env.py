@@ -2,7 +2,9 @@
 partial resets, termination and truncation, curriculum phases, config errors (CPU)."""
 
 import math
+import sys
 
+import numpy as np
 import pytest
 import torch
 from torchrl.envs.utils import check_env_specs
@@ -284,10 +286,6 @@ def test_decision_loop_reads_nothing_back_but_the_action_check(monkeypatch):
             return _orig(self, *a, **k)
 
         monkeypatch.setattr(torch.Tensor, name, counted)
-    import sys
-
-    import numpy as np
-
     for name in ("tensor", "as_tensor"):
         orig = getattr(torch, name)
 

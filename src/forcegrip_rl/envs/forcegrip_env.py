@@ -92,17 +92,18 @@ class ForceGripEnv(EnvBase):
         return self.sim.body_q_array
 
     def object_geometry(self) -> ObjectGeometry:
-        """The current objects for the geometry sensors (type, size, world pose), updated in place."""
-        s = self.sim
-        self._obj_type.copy_(s.object_type)
-        self._obj_size.copy_(s.object_size)
-        self._obj_pose.copy_(torch.cat([s.object_pos_w, s.object_quat_w], -1))
+        """The objects for the geometry sensors (type, size, world pose), as of the last
+        observation (its arrays are updated in place by every step and reset)."""
         return self._geometry
 
     # -------------------------------------------------------------- helpers
     def _observe(self) -> TensorDict:
         s = self.sim
         n = s.num_worlds
+        self._obj_type.copy_(s.object_type)
+        self._obj_size.copy_(s.object_size)
+        self._obj_pose[:, :3].copy_(s.object_pos_w)
+        self._obj_pose[:, 3:].copy_(s.object_quat_w)
         hand = torch.cat(
             [
                 torch.cat([s.joint_pos, s.tip_pos], 1).reshape(n, 66),

@@ -266,15 +266,7 @@ class HandSimulator:
                 st.body_qd.reshape((n, B)),
                 st.body_f.reshape((n, B)),
             )
-        self._torch_views = {
-            id(st): (
-                wp.to_torch(st.joint_q).view(n, C),
-                wp.to_torch(st.joint_qd).view(n, D),
-                wp.to_torch(st.body_q).view(n, B, 7),
-                wp.to_torch(st.body_qd).view(n, B, 6),
-            )
-            for st in (self.state_0, self.state_1)
-        }
+        self._torch_views = {key: tuple(wp.to_torch(a) for a in views[:4]) for key, views in self._views.items()}
         # torch views of Newton's arrays
         self._t_target = wp.to_torch(self.control.joint_target_q).view(n, C)[
             :, self._finger_coord : self._finger_coord + 23
@@ -401,16 +393,13 @@ class HandSimulator:
         m = mask[:, None]
 
         jq, jqd, _, _ = self._torch_state(self.state_0)
-        wrist_p = torch.zeros(n, 3, device=dev)
-        jq[:, self._wrist_coord : self._wrist_coord + 3] = torch.where(
-            m, wrist_p, jq[:, self._wrist_coord : self._wrist_coord + 3]
-        )
+        jq[:, self._wrist_coord : self._wrist_coord + 3].masked_fill_(m, 0.0)  # the wrist starts at the origin
         jq[:, self._wrist_coord + 3 : self._wrist_coord + 7] = torch.where(
             m, wrist_q, jq[:, self._wrist_coord + 3 : self._wrist_coord + 7]
         )
         fc = self._finger_coord
         jq[:, fc : fc + 23] = torch.where(m, dof0, jq[:, fc : fc + 23])
-        obj_pw = wrist_p + quat_apply(wrist_q, pos)
+        obj_pw = quat_apply(wrist_q, pos)
         obj_qw = quat_mul(wrist_q, quat)
         oc = self._obj_coord
         jq[:, oc : oc + 3] = torch.where(m, obj_pw, jq[:, oc : oc + 3])
