@@ -33,6 +33,7 @@ def main():
     p.add_argument("--worlds", type=int, default=8192)
     p.add_argument("--decisions", type=int, default=60)
     p.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
+    p.add_argument("--trace", default=None, help="also write torch.profiler op tables (sim reset, env step) here")
     args = p.parse_args()
     wp.config.quiet = True
     from forcegrip_rl.envs import EnvConfig, make_env
@@ -74,6 +75,30 @@ def main():
 
     r["env_step_no_world_resets_ms"] = timed(env_step, args.decisions, dev, "env_step_no_world_resets")
     print(json.dumps(r), flush=True)
+    if args.trace:
+        write_trace(args.trace, {"sim_reset_one_world": lambda: sim.reset(one), "env_step": env_step}, dev)
+
+
+def write_trace(path: str, fns: dict, device: str, reps: int = 10) -> None:
+    """torch.profiler tables (host time and device time per op / kernel, Warp kernels included) of
+    ``reps`` calls of each function, sorted by self device time, then by self host time."""
+    from torch.profiler import ProfilerActivity, profile
+
+    acts = [ProfilerActivity.CPU] + ([ProfilerActivity.CUDA] if torch.device(device).type == "cuda" else [])
+    dkey = "self_cuda_time_total" if len(acts) > 1 else "self_cpu_time_total"
+    with open(path, "w") as f:
+        for name, fn in fns.items():
+            fn()
+            sync(device)
+            with profile(activities=acts) as prof:
+                for _ in range(reps):
+                    fn()
+                sync(device)
+            ka = prof.key_averages()
+            f.write(f"## {name} x{reps}\n")
+            f.write(ka.table(sort_by=dkey, row_limit=40) + "\n")
+            f.write(ka.table(sort_by="self_cpu_time_total", row_limit=25) + "\n")
+    print(f"trace tables in {path}", flush=True)
 
 
 if __name__ == "__main__":
