@@ -8,7 +8,7 @@ import torch
 
 from forcegrip_rl.assets import load_hand_spec
 from forcegrip_rl.sim import GRAVITY, HandSimulator, ObjectConfig, SimConfig
-from forcegrip_rl.sim.rotations import quat_apply
+from forcegrip_rl.sim.rotations import quat_apply, quat_apply_inv
 
 SPHERE = dict(
     types=("sphere",),
@@ -107,6 +107,53 @@ def test_partial_reset_leaves_other_worlds_untouched(flexion_mask):
         sim.step(a)
     assert torch.equal(jq(sim)[[0, 2]], jq(ref)[[0, 2]])
     assert torch.equal(sim.contact_force[[0, 2]], ref.contact_force[[0, 2]])
+
+
+def test_new_episodes_follow_the_sampling_ranges():
+    """Objects, wrist and hand pose of new episodes (drawn and written by the reset kernel) honour
+    ObjectConfig and SimConfig, read back through forward kinematics and the model's arrays."""
+    cfg = ObjectConfig()
+    n = 8
+    sim = make(n, seed=3)
+    t, size = sim.object_type, sim.object_size
+    assert set(t.tolist()) <= {0, 1, 2} and len(set(t.tolist())) > 1
+    lo, hi = (cfg.base_half_size * s for s in cfg.scale_range)
+    assert torch.all((size >= lo - 1e-7) & (size <= hi + 1e-7))
+    assert torch.equal(size[t == 2, 0], size[t == 2, 1])  # tied radial scale
+    # the wrist starts at the origin with a unit rotation; the object sits at its spawn pose
+    assert torch.allclose(sim.wrist_pos_w, torch.zeros(n, 3))
+    assert torch.allclose(sim.wrist_quat_w.norm(dim=1), torch.ones(n), atol=1e-6)
+    assert torch.allclose(sim.object_pos, sim.object_spawn_pos, atol=1e-6)
+    base, omin, omax = (torch.tensor(v) for v in (cfg.base_position, cfg.offset_min, cfg.offset_max))
+    p = sim.object_spawn_pos
+    for k in (0, 2):
+        assert torch.all((p[:, k] >= base[k] + omin[k] - 1e-6) & (p[:, k] <= base[k] + omax[k] + 1e-6))
+    # the object's top along wrist +y clears the palm (support function of each primitive)
+    d = quat_apply_inv(sim.object_quat, torch.tensor([0.0, 1.0, 0.0]).expand(n, 3))
+    ell = ((d * size) ** 2).sum(1).sqrt()
+    box = (d.abs() * size).sum(1)
+    cyl = size[:, 0] * d[:, :2].norm(dim=1) + size[:, 2] * d[:, 2].abs()
+    top = p[:, 1] + torch.where(t == 0, ell, torch.where(t == 2, cyl, box))
+    assert torch.all(top <= cfg.palm_clearance_y + 1e-5), top
+    # mass properties of the object body: the configured mass, solid-body inertia
+    b = sim._obj_body
+    mass = sim.model.body_mass.numpy().reshape(n, -1)[:, b]
+    np.testing.assert_allclose(mass, cfg.mass, rtol=1e-6)
+    inertia = sim.model.body_inertia.numpy().reshape(n, -1, 3, 3)[:, b]
+    a2 = size.numpy() ** 2
+    for w in range(n):
+        if t[w] == 2:
+            side = cfg.mass * (3 * a2[w, 0] + 4 * a2[w, 2]) / 12
+            want = [side, side, cfg.mass * a2[w, 0] / 2]
+        else:
+            k = cfg.mass / (5.0 if t[w] == 0 else 3.0)
+            want = k * np.array([a2[w, 1] + a2[w, 2], a2[w, 0] + a2[w, 2], a2[w, 0] + a2[w, 1]])
+        np.testing.assert_allclose(np.diag(inertia[w]), want, rtol=1e-5)
+    # initial hand pose within the noise of the open pose and inside the limits; targets equal it
+    noise = math.radians(SimConfig().initial_noise_deg)
+    assert torch.all((sim.dof_pos - sim._init_pose).abs() <= noise + 1e-6)
+    assert torch.all((sim.dof_pos >= sim.dof_lower - 1e-6) & (sim.dof_pos <= sim.dof_upper + 1e-6))
+    assert torch.equal(sim.dof_target, sim.dof_pos) and bool(sim.held.all())
 
 
 def test_resets_are_seeded():

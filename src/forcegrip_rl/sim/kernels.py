@@ -1,4 +1,5 @@
-"""Warp kernels of the simulator's physics-step path (captured in a CUDA graph on GPU).
+"""Warp kernels of the simulator: the physics-step path (captured in a CUDA graph on GPU), the
+wrist-frame outputs, and the start of new episodes (one thread per world, only masked worlds written).
 
 Array layouts: per-world 2D views, world index first. ``joint_q``/``joint_qd`` are (N, coords) and
 (N, dofs) views of Newton's state; ``body_q``/``body_qd`` are (N, bodies). Newton conventions:
@@ -9,7 +10,17 @@ from __future__ import annotations
 
 import warp as wp
 
-__all__ = ["accumulate_forces", "drive_roots", "hand_frame_outputs", "integrate_wrist", "quat_from_rotvec"]
+from forcegrip_rl.sim.objects import ObjectSampling, bounding_radius, object_inertia, sample_object, unit_quat
+
+__all__ = [
+    "accumulate_forces",
+    "drive_roots",
+    "hand_frame_outputs",
+    "integrate_wrist",
+    "quat_from_rotvec",
+    "start_episodes",
+    "write_object_shapes",
+]
 
 
 @wp.kernel
@@ -202,3 +213,160 @@ def integrate_wrist(
         traj_ang_vel[w, s] = om
     lin_vel[w] = v
     ang_vel[w] = om
+
+
+@wp.struct
+class EpisodeStart:
+    """Constants of a new episode: state layout (per-world coordinate / DoF offsets), initial hand
+    pose and its noise, the hold, and the object draw."""
+
+    objects: ObjectSampling
+    variant_of_type: wp.array(dtype=wp.int32)
+    init_pose: wp.array(dtype=float)
+    dof_lower: wp.array(dtype=float)
+    dof_upper: wp.array(dtype=float)
+    noise: float
+    random_wrist_rotation: int
+    hold_steps: int
+    wrist_coord: int
+    object_coord: int
+    finger_coord: int
+    finger_dof: int
+    articulations: int
+
+
+@wp.kernel
+def start_episodes(
+    c: EpisodeStart,
+    mask: wp.array(dtype=wp.bool),
+    pick: wp.array(dtype=wp.int32),
+    uniform: wp.array2d(dtype=float),
+    normal: wp.array2d(dtype=float),
+    joint_q: wp.array2d(dtype=float),
+    joint_qd: wp.array2d(dtype=float),
+    target_q: wp.array2d(dtype=float),
+    target_qd: wp.array2d(dtype=float),
+    hold_pose: wp.array(dtype=wp.transform),
+    hold_left: wp.array(dtype=wp.int32),
+    variant: wp.array(dtype=wp.int32),
+    object_type: wp.array(dtype=wp.int64),
+    object_size: wp.array(dtype=wp.vec3),
+    object_spawn_pos: wp.array(dtype=wp.vec3),
+    wrist_pos: wp.array2d(dtype=wp.vec3),
+    wrist_rot: wp.array2d(dtype=wp.quat),
+    wrist_lin_vel: wp.array2d(dtype=wp.vec3),
+    wrist_ang_vel: wp.array2d(dtype=wp.vec3),
+    qacc_warmstart: wp.array2d(dtype=float),
+    qacc: wp.array2d(dtype=float),
+    force_sum: wp.array2d(dtype=wp.vec3),
+    fk_mask: wp.array(dtype=wp.bool),
+    diverged: wp.array(dtype=wp.bool),
+    last_delta: wp.array2d(dtype=float),
+    dof_acc: wp.array2d(dtype=float),
+):
+    """New episodes in the worlds where ``mask`` is set: object (type ``pick``, draws ``uniform``
+    (N, 29) = scale 3 | offset 3 | hand-pose noise 23, ``normal`` (N, 8) = object | wrist rotation),
+    wrist at the origin with a random rotation (world frame), noisy initial hand pose and targets,
+    zero velocities and warm starts, the object held at its spawn pose (world frame), the wrist
+    trajectory holding still, per-decision accumulators cleared. ``variant`` gets the object's
+    Newton variant index in reset worlds and -1 elsewhere (``select_body_variants`` skips -1);
+    ``fk_mask`` marks the reset worlds' articulations."""
+    w = wp.tid()
+    for a in range(c.articulations):
+        fk_mask[w * c.articulations + a] = mask[w]
+    if not mask[w]:
+        variant[w] = -1
+        return
+    u_scale = wp.vec3(uniform[w, 0], uniform[w, 1], uniform[w, 2])
+    u_offset = wp.vec3(uniform[w, 3], uniform[w, 4], uniform[w, 5])
+    n_obj = wp.vec4(normal[w, 0], normal[w, 1], normal[w, 2], normal[w, 3])
+    obj_type, size, pos, quat = sample_object(c.objects, pick[w], u_scale, u_offset, n_obj)
+    wrist_q = wp.quat_identity()
+    if c.random_wrist_rotation != 0:
+        wrist_q = unit_quat(wp.vec4(normal[w, 4], normal[w, 5], normal[w, 6], normal[w, 7]))
+    obj_p = wp.quat_rotate(wrist_q, pos)
+    obj_q = wrist_q * quat
+
+    wc, oc, fc = c.wrist_coord, c.object_coord, c.finger_coord
+    for k in range(3):
+        joint_q[w, wc + k] = 0.0  # the wrist starts at the origin
+        joint_q[w, oc + k] = obj_p[k]
+    for k in range(4):
+        joint_q[w, wc + 3 + k] = wrist_q[k]
+        joint_q[w, oc + 3 + k] = obj_q[k]
+    for j in range(23):
+        q0 = c.init_pose[j] + (2.0 * uniform[w, 6 + j] - 1.0) * c.noise
+        q0 = wp.clamp(q0, c.dof_lower[j], c.dof_upper[j])
+        joint_q[w, fc + j] = q0
+        target_q[w, fc + j] = q0
+        target_qd[w, c.finger_dof + j] = 0.0
+        last_delta[w, j] = 0.0
+        dof_acc[w, j] = 0.0
+    for k in range(joint_qd.shape[1]):
+        joint_qd[w, k] = 0.0
+    # a fresh episode starts without the solver's warm start of the previous one
+    for k in range(qacc.shape[1]):
+        qacc_warmstart[w, k] = 0.0
+        qacc[w, k] = 0.0
+    for s in range(wrist_pos.shape[1]):
+        wrist_pos[w, s] = wp.vec3(0.0)
+        wrist_rot[w, s] = wrist_q
+        wrist_lin_vel[w, s] = wp.vec3(0.0)
+        wrist_ang_vel[w, s] = wp.vec3(0.0)
+    for k in range(force_sum.shape[1]):
+        force_sum[w, k] = wp.vec3(0.0)
+    hold_pose[w] = wp.transform(obj_p, obj_q)
+    hold_left[w] = c.hold_steps
+    variant[w] = c.variant_of_type[obj_type]
+    object_type[w] = wp.int64(obj_type)
+    object_size[w] = size
+    object_spawn_pos[w] = pos
+    diverged[w] = False
+
+
+@wp.kernel
+def write_object_shapes(
+    mask: wp.array(dtype=wp.bool),
+    object_type: wp.array(dtype=wp.int64),
+    object_size: wp.array(dtype=wp.vec3),
+    shapes_per_world: int,
+    object_shape: int,
+    bodies_per_world: int,
+    object_body: int,
+    mass: float,
+    mesh_inertia: wp.vec3,
+    shape_scale: wp.array(dtype=wp.vec3),
+    shape_radius: wp.array(dtype=float),
+    aabb_lower: wp.array(dtype=wp.vec3),
+    aabb_upper: wp.array(dtype=wp.vec3),
+    body_mass: wp.array(dtype=float),
+    body_inv_mass: wp.array(dtype=float),
+    body_inertia: wp.array(dtype=wp.mat33),
+    body_inv_inertia: wp.array(dtype=wp.mat33),
+    body_com: wp.array(dtype=wp.vec3),
+):
+    """Rescale the object's collider (Newton scale, broad-phase radius and half AABB) and set its
+    mass properties (``mass`` [kg], solid-body inertia, centre of mass at the origin) in the masked
+    worlds; run after ``select_body_variants``, which resets them to the variant's."""
+    w = wp.tid()
+    if not mask[w]:
+        return
+    t = int(object_type[w])
+    size = object_size[w]
+    scale = size
+    if t == 2:
+        scale = wp.vec3(size[0], size[2], 0.0)  # Newton cylinder scale: (radius, half height)
+    if t == 3:
+        scale = wp.vec3(1.0)
+    r = w * shapes_per_world + object_shape
+    shape_scale[r] = scale
+    shape_radius[r] = bounding_radius(t, size)
+    aabb_lower[r] = -size
+    aabb_upper[r] = size
+    b = w * bodies_per_world + object_body
+    inertia = object_inertia(t, size, mass, mesh_inertia)
+    body_mass[b] = mass
+    body_inv_mass[b] = 1.0 / mass
+    body_inertia[b] = wp.diag(inertia)
+    body_inv_inertia[b] = wp.diag(wp.cw_div(wp.vec3(1.0), inertia))
+    body_com[b] = wp.vec3(0.0)

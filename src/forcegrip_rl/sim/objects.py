@@ -16,20 +16,21 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-import torch
 import warp as wp
 
 import newton
-from forcegrip_rl.sim.rotations import quat_apply_inv
 
 __all__ = [
     "OBJECT_TYPES",
     "ObjectConfig",
-    "ObjectSampler",
+    "ObjectSampling",
     "add_object",
+    "bounding_radius",
     "object_inertia",
-    "random_quaternions",
+    "object_sampling",
+    "sample_object",
     "support_extent",
+    "unit_quat",
 ]
 
 OBJECT_TYPES = ("sphere", "box", "cylinder", "mesh")
@@ -116,91 +117,105 @@ def add_object(builder: newton.ModelBuilder, cfg: ObjectConfig) -> tuple[int, in
     return body, joint, first_shape, tuple(kinds)
 
 
-def random_quaternions(n: int, generator: torch.Generator, device) -> torch.Tensor:
-    """Uniformly random unit quaternions (n, 4), xyzw."""
-    q = torch.randn(n, 4, generator=generator, device=device)
-    return q / q.norm(dim=1, keepdim=True).clamp_min(1e-9)
+@wp.func
+def support_extent(obj_type: int, size: wp.vec3, quat: wp.quat, d: wp.vec3) -> float:
+    """Support function h(d) = max over the object of x . d [m] for the object of ``obj_type`` and
+    ``size`` [m] centred at the origin and rotated by ``quat``; ``d`` a unit direction in the frame
+    of ``quat``. Meshes use their half AABB as a box (a conservative bound)."""
+    dl = wp.quat_rotate_inv(quat, d)
+    if obj_type == 0:
+        return wp.length(wp.cw_mul(dl, size))
+    if obj_type == 2:
+        return size[0] * wp.sqrt(dl[0] * dl[0] + dl[1] * dl[1]) + size[2] * wp.abs(dl[2])
+    return wp.abs(dl[0]) * size[0] + wp.abs(dl[1]) * size[1] + wp.abs(dl[2]) * size[2]
 
 
-def support_extent(obj_type: torch.Tensor, size: torch.Tensor, quat: torch.Tensor, d: torch.Tensor) -> torch.Tensor:
-    """Support function h(d) = max over the object of x . d for the object centred at the origin.
-
-    Args:
-        obj_type: (n,) type ids; size: (n, 3) [m]; quat: (n, 4) object rotation (xyzw) in the frame of
-            ``d``; d: (3,) or (n, 3) unit direction.
-    Returns: (n,) [m]. Meshes use their half AABB as a box (a conservative bound).
-    """
-    dl = quat_apply_inv(quat, d.expand_as(size))
-    ell = torch.sqrt(((dl * size) ** 2).sum(-1))
-    box = (dl.abs() * size).sum(-1)
-    radial = torch.sqrt((dl[:, :2] ** 2).sum(-1).clamp_min(0.0))
-    cyl = size[:, 0] * radial + size[:, 2] * dl[:, 2].abs()
-    return torch.where(obj_type == 0, ell, torch.where(obj_type == 2, cyl, box))
-
-
-def object_inertia(obj_type: torch.Tensor, size: torch.Tensor, mass: float, mesh_inertia=None) -> torch.Tensor:
-    """Diagonal inertia (n, 3) [kg m^2] about the centre of a solid object of ``mass`` [kg].
-
-    ``mesh_inertia`` (3,) is the principal-axis-free diagonal used for type 3 (already for ``mass``).
-    """
-    a2 = size**2
-    ell = mass / 5.0 * torch.stack([a2[:, 1] + a2[:, 2], a2[:, 0] + a2[:, 2], a2[:, 0] + a2[:, 1]], -1)
-    box = mass / 3.0 * torch.stack([a2[:, 1] + a2[:, 2], a2[:, 0] + a2[:, 2], a2[:, 0] + a2[:, 1]], -1)
-    r2, h2 = a2[:, 0], a2[:, 2]
-    side = mass * (3.0 * r2 + 4.0 * h2) / 12.0
-    cyl = torch.stack([side, side, 0.5 * mass * r2], -1)
-    t = obj_type[:, None]
-    out = torch.where(t == 0, ell, torch.where(t == 2, cyl, box))
-    if mesh_inertia is not None:
-        out = torch.where(t == 3, mesh_inertia.to(out).expand_as(out), out)
-    return out
+@wp.func
+def object_inertia(obj_type: int, size: wp.vec3, mass: float, mesh_inertia: wp.vec3) -> wp.vec3:
+    """Diagonal inertia [kg m^2] about the centre of a solid object of ``mass`` [kg];
+    ``mesh_inertia`` is the diagonal used for type 3 (already for ``mass``)."""
+    a = wp.cw_mul(size, size)
+    if obj_type == 3:
+        return mesh_inertia
+    if obj_type == 2:
+        side = mass * (3.0 * a[0] + 4.0 * a[2]) / 12.0
+        return wp.vec3(side, side, 0.5 * mass * a[0])
+    k = mass / 3.0
+    if obj_type == 0:
+        k = mass / 5.0
+    return k * wp.vec3(a[1] + a[2], a[0] + a[2], a[0] + a[1])
 
 
-class ObjectSampler:
-    """Draws the objects of new episodes from ``cfg`` on ``device``. Its constants are copied to
-    the device once: a host-to-device copy per reset would synchronize the GPU stream."""
-
-    def __init__(self, cfg: ObjectConfig, device):
-        f = lambda x: torch.as_tensor(np.asarray(x, dtype=np.float32), device=device)  # noqa: E731
-        self.cfg = cfg
-        self.type_ids = torch.tensor([OBJECT_TYPES.index(t) for t in cfg.types], device=device)
-        self.fixed_size = None if cfg.fixed_size is None else f(cfg.fixed_size)
-        self.mesh_half = None if cfg.mesh is None else f(np.ptp(np.asarray(cfg.mesh.vertices), axis=0) / 2.0)
-        self.identity = f([0.0, 0.0, 0.0, 1.0])
-        self.offset_min, self.offset_max = f(cfg.offset_min), f(cfg.offset_max)
-        self.base_position = f(cfg.base_position)
-        self.up = f([0.0, 1.0, 0.0])
-
-    def __call__(self, n: int, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Draw ``n`` objects: (type (n,) int64, size (n, 3) [m], position (n, 3) wrist frame [m],
-        rotation (n, 4) xyzw in the wrist frame)."""
-        cfg, device = self.cfg, self.type_ids.device
-        pick = torch.randint(len(cfg.types), (n,), generator=generator, device=device)
-        obj_type = self.type_ids[pick]
-        lo, hi = cfg.scale_range
-        scale = lo + (hi - lo) * torch.rand(n, 3, generator=generator, device=device)
-        size = cfg.base_half_size * scale
-        if self.fixed_size is not None:
-            size = self.fixed_size.expand(n, 3).clone()
-        size[:, 1] = torch.where(obj_type == 2, size[:, 0], size[:, 1])  # tied radial scale
-        if self.mesh_half is not None:
-            size = torch.where((obj_type == 3)[:, None], self.mesh_half.expand_as(size), size)
-        if cfg.random_rotation:
-            quat = random_quaternions(n, generator, device)
-        else:
-            quat = self.identity.expand(n, 4).clone()
-        span = self.offset_max - self.offset_min
-        pos = self.base_position + self.offset_min + span * torch.rand(n, 3, generator=generator, device=device)
-        top = pos[:, 1] + support_extent(obj_type, size, quat, self.up)
-        pos[:, 1] -= (top - cfg.palm_clearance_y).clamp_min(0.0)
-        return obj_type, size, pos, quat
+@wp.func
+def bounding_radius(obj_type: int, size: wp.vec3) -> float:
+    """Newton's broad-phase bounding radius of a rescaled primitive [m] (as ``compute_shape_radius``)."""
+    if obj_type == 0:
+        return wp.max(wp.max(size[0], size[1]), size[2])
+    if obj_type == 2:
+        return size[0] + size[2]
+    return wp.length(size)
 
 
-def collision_bounds(obj_type: torch.Tensor, size: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Newton's broad-phase data for a rescaled primitive: (bounding radius (n,), half AABB (n, 3)) [m],
-    computed as Newton's ``compute_shape_radius`` does."""
-    ell = size.max(dim=-1).values
-    box = size.norm(dim=-1)
-    cyl = size[:, 0] + size[:, 2]
-    radius = torch.where(obj_type == 0, ell, torch.where(obj_type == 2, cyl, box))
-    return radius, size.clone()
+@wp.func
+def unit_quat(q: wp.vec4) -> wp.quat:
+    """Normalised quaternion (xyzw) from four normal draws: uniformly random on SO(3)."""
+    q = q / wp.max(wp.length(q), 1.0e-9)
+    return wp.quat(q[0], q[1], q[2], q[3])
+
+
+@wp.struct
+class ObjectSampling:
+    """Constants of the per-episode object draw (from :class:`ObjectConfig`), lengths in metres,
+    positions in the wrist frame."""
+
+    type_ids: wp.array(dtype=wp.int32)
+    base_half_size: float
+    scale_lo: float
+    scale_hi: float
+    use_fixed_size: int
+    fixed_size: wp.vec3
+    mesh_half: wp.vec3
+    base_position: wp.vec3
+    offset_min: wp.vec3
+    offset_max: wp.vec3
+    random_rotation: int
+    palm_clearance_y: float
+
+
+def object_sampling(cfg: ObjectConfig, device) -> ObjectSampling:
+    """The :class:`ObjectSampling` constants of ``cfg`` on ``device`` (made once per simulator)."""
+    c = ObjectSampling()
+    c.type_ids = wp.array([OBJECT_TYPES.index(t) for t in cfg.types], dtype=wp.int32, device=device)
+    c.base_half_size = cfg.base_half_size
+    c.scale_lo, c.scale_hi = cfg.scale_range
+    c.use_fixed_size = int(cfg.fixed_size is not None)
+    c.fixed_size = wp.vec3(*(cfg.fixed_size or (0.0, 0.0, 0.0)))
+    half = (0.0, 0.0, 0.0) if cfg.mesh is None else np.ptp(np.asarray(cfg.mesh.vertices), axis=0) / 2.0
+    c.mesh_half = wp.vec3(*[float(x) for x in half])
+    c.base_position = wp.vec3(*cfg.base_position)
+    c.offset_min, c.offset_max = wp.vec3(*cfg.offset_min), wp.vec3(*cfg.offset_max)
+    c.random_rotation = int(cfg.random_rotation)
+    c.palm_clearance_y = cfg.palm_clearance_y
+    return c
+
+
+@wp.func
+def sample_object(c: ObjectSampling, pick: int, u_scale: wp.vec3, u_offset: wp.vec3, n_quat: wp.vec4):
+    """One object from uniform draws ``u_scale``, ``u_offset`` in [0, 1), normal draws ``n_quat`` and
+    a type draw ``pick``: (type id, size [m], position (wrist frame) [m], rotation xyzw (wrist frame)).
+    The position is lowered along wrist -y until the object's top clears ``palm_clearance_y``."""
+    obj_type = c.type_ids[pick]
+    size = c.base_half_size * (wp.vec3(c.scale_lo) + (c.scale_hi - c.scale_lo) * u_scale)
+    if c.use_fixed_size != 0:
+        size = c.fixed_size
+    if obj_type == 2:
+        size = wp.vec3(size[0], size[0], size[2])  # tied radial scale
+    if obj_type == 3:
+        size = c.mesh_half
+    quat = wp.quat_identity()
+    if c.random_rotation != 0:
+        quat = unit_quat(n_quat)
+    pos = c.base_position + c.offset_min + wp.cw_mul(c.offset_max - c.offset_min, u_offset)
+    top = pos[1] + support_extent(obj_type, size, quat, wp.vec3(0.0, 1.0, 0.0))
+    pos = pos - wp.vec3(0.0, wp.max(top - c.palm_clearance_y, 0.0), 0.0)
+    return obj_type, size, pos, quat

@@ -30,16 +30,7 @@ from newton.sensors import SensorContact
 from forcegrip_rl.assets import HandSpec, load_hand_spec
 from forcegrip_rl.sim import kernels
 from forcegrip_rl.sim.hand import HandConfig, add_hand
-from forcegrip_rl.sim.objects import (
-    OBJECT_TYPES,
-    ObjectConfig,
-    ObjectSampler,
-    add_object,
-    collision_bounds,
-    object_inertia,
-    random_quaternions,
-)
-from forcegrip_rl.sim.rotations import quat_apply, quat_mul
+from forcegrip_rl.sim.objects import OBJECT_TYPES, ObjectConfig, add_object, object_sampling
 
 __all__ = ["ContactOverflowError", "HandSimulator", "SimConfig"]
 
@@ -275,22 +266,12 @@ class HandSimulator:
             :, self._finger_dof : self._finger_dof + 23
         ]
         self._t_hold_left = wp.to_torch(self._hold_left)
-        self._t_hold_pose = wp.to_torch(self._hold_pose)
         self._t_force_sum = wp.to_torch(self._force_sum)
-        self._t_shape_scale = wp.to_torch(self.model.shape_scale).view(n, self.shapes_per_world, 3)
-        self._t_shape_radius = wp.to_torch(self.model.shape_collision_radius).view(n, self.shapes_per_world)
-        self._t_aabb_lo = wp.to_torch(self.model.shape_collision_aabb_lower).view(n, self.shapes_per_world, 3)
-        self._t_aabb_hi = wp.to_torch(self.model.shape_collision_aabb_upper).view(n, self.shapes_per_world, 3)
-        self._t_mass = wp.to_torch(self.model.body_mass).view(n, B)
-        self._t_inv_mass = wp.to_torch(self.model.body_inv_mass).view(n, B)
-        self._t_inertia = wp.to_torch(self.model.body_inertia).view(n, B, 3, 3)
-        self._t_inv_inertia = wp.to_torch(self.model.body_inv_inertia).view(n, B, 3, 3)
-        self._t_com = wp.to_torch(self.model.body_com).view(n, B, 3)
+        self._target_q = self.control.joint_target_q.reshape((n, C))
+        self._target_qd = self.control.joint_target_qd.reshape((n, D))
         self._variant = wp.zeros(n, dtype=wp.int32, device=wd)
-        self._t_variant = wp.to_torch(self._variant)
         self._variant_bodies = wp.array(np.arange(n, dtype=np.int32) * B + self._obj_body, dtype=wp.int32, device=wd)
         self._art_mask = wp.zeros(self.model.articulation_count, dtype=wp.bool, device=wd)
-        self._t_art_mask = wp.to_torch(self._art_mask).view(n, -1)
         if self.observables.overflow is not None:
             self._t_overflow = wp.to_torch(self.observables.overflow)
             self._overflow_acc = torch.zeros(n, dtype=torch.int32, device=dev)
@@ -314,8 +295,6 @@ class HandSimulator:
         self._wp_tip_body = wp.array(np.asarray(spec.tip_body, dtype=np.int32), dtype=wp.int32, device=self.device)
         self._wp_tip_offset = wp.array(np.asarray(spec.tip_offset, dtype=np.float32), dtype=wp.vec3, device=self.device)
         self.max_delta = math.radians(cfg.max_delta_deg)
-        self.hold_steps = int(round(cfg.hold_time / cfg.physics_dt))
-        self._sample_objects = ObjectSampler(cfg.object, dev)
         self.object_type = torch.zeros(n, dtype=torch.long, device=dev)
         self.object_size = torch.zeros(n, 3, device=dev)
         self.object_spawn_pos = torch.zeros(n, 3, device=dev)
@@ -344,10 +323,6 @@ class HandSimulator:
         ]
         self._decision_count = 0
         self._constants_ready = False
-        self._variant_ids = torch.tensor(
-            [self._variant_of_type.get(k, -1) for k in OBJECT_TYPES], dtype=torch.int32, device=dev
-        )
-        """Newton variant index of each object type id (-1: not built)."""
         mjm = self.solver.mjw_model
         self._obj_mass = wp.zeros(n, dtype=wp.float32, device=wd)
         self._obj_inertia = wp.zeros(n, dtype=wp.vec3, device=wd)
@@ -355,11 +330,59 @@ class HandSimulator:
         self._mj_obj_body = int(np.flatnonzero(self.solver.mjc_body_to_newton.numpy()[0] == self._obj_body)[0])
         self._mj_obj_dof = int(mjm.body_dofadr.numpy()[self._mj_obj_body])
         self._graph = None
-        mesh = self.cfg.object.mesh
-        self._mesh_inertia = None
+        self._t_mj_body_mass = wp.to_torch(mjm.body_mass)
+        self._t_mj_body_inertia = wp.to_torch(mjm.body_inertia)
+        self._allocate_episode_start(n)
+
+    def _allocate_episode_start(self, n: int) -> None:
+        """Constants and buffers of :meth:`reset` (random draws, world mask, kernel views)."""
+        cfg, dev, wd = self.cfg, self.torch_device, self.device
+        c = kernels.EpisodeStart()
+        c.objects = object_sampling(cfg.object, wd)
+        c.variant_of_type = wp.array(
+            [self._variant_of_type.get(k, -1) for k in OBJECT_TYPES], dtype=wp.int32, device=wd
+        )
+        c.init_pose = wp.from_torch(self._init_pose)
+        c.dof_lower, c.dof_upper = wp.from_torch(self.dof_lower), wp.from_torch(self.dof_upper)
+        c.noise = math.radians(cfg.initial_noise_deg)
+        c.random_wrist_rotation = int(cfg.random_wrist_rotation)
+        c.hold_steps = int(round(cfg.hold_time / cfg.physics_dt))
+        c.wrist_coord, c.object_coord = self._wrist_coord, self._obj_coord
+        c.finger_coord, c.finger_dof = self._finger_coord, self._finger_dof
+        c.articulations = self.model.articulation_count // n
+        self._episode = c
+        self._t_reset_mask = torch.zeros(n, dtype=torch.bool, device=dev)
+        self._t_pick = torch.zeros(n, dtype=torch.int32, device=dev)
+        self._t_uniform = torch.zeros(n, 29, device=dev)
+        self._t_normal = torch.zeros(n, 8, device=dev)
+        self._reset_mask = wp.from_torch(self._t_reset_mask, dtype=wp.bool)
+        self._pick, self._uniform, self._normal = (
+            wp.from_torch(t) for t in (self._t_pick, self._t_uniform, self._t_normal)
+        )
+        self._wp_object_type = wp.from_torch(self.object_type, dtype=wp.int64)
+        self._wp_object_size = wp.from_torch(self.object_size, dtype=wp.vec3)
+        data = self.solver.mjw_data
+        self._episode_outputs = [
+            self._wp_object_type,
+            self._wp_object_size,
+            wp.from_torch(self.object_spawn_pos, dtype=wp.vec3),
+            self._wrist_pos,
+            self._wrist_rot,
+            self._wrist_v,
+            self._wrist_w,
+            data.qacc_warmstart,
+            data.qacc,
+            self._force_sum,
+            self._art_mask,
+            wp.from_torch(self.diverged, dtype=wp.bool),
+            wp.from_torch(self.last_delta),
+            wp.from_torch(self.dof_acc),
+        ]
+        mesh = cfg.object.mesh
+        inertia = np.zeros(3)
         if mesh is not None:
             inertia = np.diag(np.asarray(mesh.moment_inertia)) / max(float(mesh.mass), 1e-12) * cfg.object.mass
-            self._mesh_inertia = f(inertia)
+        self._mesh_inertia = wp.vec3(*[float(x) for x in inertia])
 
     # ------------------------------------------------------------------ views
     @property
@@ -378,47 +401,63 @@ class HandSimulator:
         """Start new episodes in the worlds where ``mask`` (N,) bool is True (all if None): new
         random object (type, size, rotation, offset), wrist rotation and initial hand pose, object
         held for ``hold_time``. Other worlds are left bit-identical. Random draws are made for all
-        worlds and applied only to the masked ones, so the stream of draws does not depend on mask."""
-        n, dev, cfg = self.num_worlds, self.torch_device, self.cfg
+        worlds and applied only to the masked ones, so the stream of draws does not depend on mask.
+        No host synchronization: three random draws, two kernels of ours, Newton's variant selection
+        and notification, and forward kinematics of the masked worlds."""
+        n = self.num_worlds
         if mask is None:
-            mask = torch.ones(n, dtype=torch.bool, device=dev)
-        mask = mask.to(device=dev, dtype=torch.bool).reshape(n)
+            self._t_reset_mask.fill_(True)
+        else:
+            self._t_reset_mask.copy_(mask.reshape(n))
         g = self.generator
-        obj_type, size, pos, quat = self._sample_objects(n, g)
-        wrist_q = (
-            random_quaternions(n, g, dev) if cfg.random_wrist_rotation else self._sample_objects.identity.expand(n, 4)
+        self._t_pick.random_(0, len(self.cfg.object.types), generator=g)
+        self._t_uniform.uniform_(generator=g)
+        self._t_normal.normal_(generator=g)
+        jq, jqd, _, _, _ = self._views[id(self.state_0)]
+        wp.launch(
+            kernels.start_episodes,
+            dim=n,
+            inputs=[self._episode, self._reset_mask, self._pick, self._uniform, self._normal],
+            outputs=[
+                jq,
+                jqd,
+                self._target_q,
+                self._target_qd,
+                self._hold_pose,
+                self._hold_left,
+                self._variant,
+                *self._episode_outputs,
+            ],
+            device=self.device,
         )
-        noise = (torch.rand(n, 23, generator=g, device=dev) * 2.0 - 1.0) * math.radians(cfg.initial_noise_deg)
-        dof0 = torch.clamp(self._init_pose + noise, self.dof_lower, self.dof_upper)
-        m = mask[:, None]
-
-        jq, jqd, _, _ = self._torch_state(self.state_0)
-        jq[:, self._wrist_coord : self._wrist_coord + 3].masked_fill_(m, 0.0)  # the wrist starts at the origin
-        jq[:, self._wrist_coord + 3 : self._wrist_coord + 7] = torch.where(
-            m, wrist_q, jq[:, self._wrist_coord + 3 : self._wrist_coord + 7]
-        )
-        fc = self._finger_coord
-        jq[:, fc : fc + 23] = torch.where(m, dof0, jq[:, fc : fc + 23])
-        obj_pw = quat_apply(wrist_q, pos)
-        obj_qw = quat_mul(wrist_q, quat)
-        oc = self._obj_coord
-        jq[:, oc : oc + 3] = torch.where(m, obj_pw, jq[:, oc : oc + 3])
-        jq[:, oc + 3 : oc + 7] = torch.where(m, obj_qw, jq[:, oc + 3 : oc + 7])
-        jqd.masked_fill_(m, 0.0)
-        self._t_target.copy_(torch.where(m, dof0, self._t_target))
-        self._t_target_qd.masked_fill_(m, 0.0)
-        self._t_hold_pose.copy_(torch.where(m, torch.cat([obj_pw, obj_qw], -1), self._t_hold_pose))
-        self._t_hold_left.copy_(
-            torch.where(mask, torch.full_like(self._t_hold_left, self.hold_steps), self._t_hold_left)
-        )
-
-        # object variant, size, mass properties
-        self._t_variant.copy_(torch.where(mask, self._variant_ids[obj_type], torch.full_like(self._t_variant, -1)))
         flags = self.model.select_body_variants(self._variant, bodies=self._variant_bodies)
-        self.object_type = torch.where(mask, obj_type, self.object_type)
-        self.object_size = torch.where(m, size, self.object_size)
-        self.object_spawn_pos = torch.where(m, pos, self.object_spawn_pos)
-        self._write_object_shape(mask)
+        wp.launch(
+            kernels.write_object_shapes,
+            dim=n,
+            inputs=[
+                self._reset_mask,
+                self._wp_object_type,
+                self._wp_object_size,
+                self.shapes_per_world,
+                self._obj_shape,
+                self.bodies_per_world,
+                self._obj_body,
+                self.cfg.object.mass,
+                self._mesh_inertia,
+            ],
+            outputs=[
+                self.model.shape_scale,
+                self.model.shape_collision_radius,
+                self.model.shape_collision_aabb_lower,
+                self.model.shape_collision_aabb_upper,
+                self.model.body_mass,
+                self.model.body_inv_mass,
+                self.model.body_inertia,
+                self.model.body_inv_inertia,
+                self.model.body_com,
+            ],
+            device=self.device,
+        )
         inertial = int(newton.ModelFlags.BODY_INERTIAL_PROPERTIES)
         if self._constants_ready:
             # Fast path: the object's mass properties go to MuJoCo directly and its inverse weights are
@@ -429,74 +468,26 @@ class HandSimulator:
             self.solver.notify_model_changed(flags | int(newton.ModelFlags.SHAPE_PROPERTIES) | inertial)
             self._constants_ready = True
         self._write_object_mujoco_inertia()
-
-        # a fresh episode starts without the solver's warm start of the previous one
-        data = self.solver.mjw_data
-        for name in ("qacc_warmstart", "cqacc_warmstart", "qacc"):
-            arr = getattr(data, name, None)
-            if isinstance(arr, wp.array) and arr.ndim == 2 and arr.shape[0] == n:
-                wp.to_torch(arr).masked_fill_(m, 0.0)
-
         # forward kinematics of the reset worlds only
-        self._t_art_mask.copy_(m.expand_as(self._t_art_mask))
         newton.eval_fk(self.model, self.state_0.joint_q, self.state_0.joint_qd, self.state_0, mask=self._art_mask)
-        self._hold_wrist(mask)
-        self._t_force_sum.masked_fill_(m[:, :, None], 0.0)
-        self.diverged = self.diverged & ~mask
-        self.last_delta.masked_fill_(m, 0.0)
-        self.dof_acc.masked_fill_(m, 0.0)
         self._refresh_outputs()
-
-    def _write_object_shape(self, mask: torch.Tensor) -> None:
-        """Write per-world object size, broad-phase bounds and mass properties (masked worlds)."""
-        t, size, m = self.object_type, self.object_size, mask[:, None]
-        r = self._obj_shape
-        newton_scale = torch.where(
-            (t == 2)[:, None], torch.stack([size[:, 0], size[:, 2], torch.zeros_like(size[:, 0])], -1), size
-        )
-        newton_scale = torch.where((t == 3)[:, None], torch.ones_like(size), newton_scale)
-        radius, half = collision_bounds(t, size)
-        self._t_shape_scale[:, r] = torch.where(m, newton_scale, self._t_shape_scale[:, r])
-        self._t_shape_radius[:, r] = torch.where(mask, radius, self._t_shape_radius[:, r])
-        self._t_aabb_lo[:, r] = torch.where(m, -half, self._t_aabb_lo[:, r])
-        self._t_aabb_hi[:, r] = torch.where(m, half, self._t_aabb_hi[:, r])
-        b = self._obj_body
-        mass = self.cfg.object.mass
-        inertia = object_inertia(t, size, mass, self._mesh_inertia)
-        self._t_mass[:, b] = torch.where(mask, torch.full_like(self._t_mass[:, b], mass), self._t_mass[:, b])
-        self._t_inv_mass[:, b] = torch.where(
-            mask, torch.full_like(self._t_mass[:, b], 1.0 / mass), self._t_inv_mass[:, b]
-        )
-        self._t_inertia[:, b] = torch.where(m[:, :, None], torch.diag_embed(inertia), self._t_inertia[:, b])
-        self._t_inv_inertia[:, b] = torch.where(
-            m[:, :, None], torch.diag_embed(1.0 / inertia), self._t_inv_inertia[:, b]
-        )
-        self._t_com[:, b] = torch.where(m, torch.zeros_like(size), self._t_com[:, b])
 
     def _write_object_mujoco_inertia(self) -> None:
         """Push the objects' mass properties into MuJoCo (cheap: two kernels) and keep them as the
         per-world base values the step kernel scales while an object is held."""
         self.solver._update_model_inertial_properties()
         self.solver._invalidate_contact_fast_path()
-        mjm = self.solver.mjw_model
-        self._t_obj_mass.copy_(wp.to_torch(mjm.body_mass)[:, self._mj_obj_body])
-        self._t_obj_inertia.copy_(wp.to_torch(mjm.body_inertia)[:, self._mj_obj_body])
+        self._t_obj_mass.copy_(self._t_mj_body_mass[:, self._mj_obj_body])
+        self._t_obj_inertia.copy_(self._t_mj_body_inertia[:, self._mj_obj_body])
 
-    def _hold_wrist(self, mask: torch.Tensor | None = None) -> None:
-        """Fill the wrist trajectory of the worlds in ``mask`` (all if None) with the current wrist
-        pose and zero velocity (hold still)."""
+    def _hold_wrist(self) -> None:
+        """Fill every world's wrist trajectory with its current wrist pose and zero velocity (hold still)."""
         jq = self._torch_state(self.state_0)[0]
-        wc = self._wrist_coord
-        m = (
-            torch.ones(self.num_worlds, 1, 1, dtype=torch.bool, device=self.torch_device)
-            if mask is None
-            else mask[:, None, None]
-        )
-        traj = self.wrist_traj
-        traj["pos"].copy_(torch.where(m, jq[:, None, wc : wc + 3], traj["pos"]))
-        traj["quat"].copy_(torch.where(m, jq[:, None, wc + 3 : wc + 7], traj["quat"]))
-        traj["lin_vel"].masked_fill_(m, 0.0)
-        traj["ang_vel"].masked_fill_(m, 0.0)
+        wc, traj = self._wrist_coord, self.wrist_traj
+        traj["pos"].copy_(jq[:, None, wc : wc + 3])
+        traj["quat"].copy_(jq[:, None, wc + 3 : wc + 7])
+        traj["lin_vel"].zero_()
+        traj["ang_vel"].zero_()
 
     # ------------------------------------------------------------------ step
     @torch.no_grad()
@@ -513,7 +504,7 @@ class HandSimulator:
             raise ValueError(f"non-finite action (NaN/inf) in worlds {bad[:10]}")
         delta = action.clamp(-1.0, 1.0) * self.max_delta
         target = torch.clamp(self._t_target + delta, self.dof_lower, self.dof_upper)
-        self.last_delta = target - self._t_target
+        torch.sub(target, self._t_target, out=self.last_delta)
         self._t_target.copy_(target)
         if self.cfg.target_velocity:
             self._t_target_qd.copy_(self.last_delta / self.cfg.decision_dt)
@@ -594,13 +585,13 @@ class HandSimulator:
         _, qd_now, _, _ = self._torch_state(self.state_0)
         _, qd_prev, _, _ = self._torch_state(self.state_1)
         fd = self._finger_dof
-        self.dof_acc = (qd_now[:, fd : fd + 23] - qd_prev[:, fd : fd + 23]) / cfg.physics_dt
+        torch.sub(qd_now[:, fd : fd + 23], qd_prev[:, fd : fd + 23], out=self.dof_acc).div_(cfg.physics_dt)
         self._decision_count += 1
         if self._t_overflow is not None:
             self._overflow_acc |= self._t_overflow
         self._max_contacts_seen = torch.maximum(self._max_contacts_seen, self._contact_counter[0])
         jq_now = self._torch_state(self.state_0)[0]
-        self.diverged = ~torch.isfinite(jq_now).all(dim=1)
+        torch.logical_not(torch.isfinite(jq_now).all(dim=1), out=self.diverged)
         self._diverged_acc |= self.diverged
         if self._decision_count % cfg.overflow_check_every == 0:
             self.check_overflow()
