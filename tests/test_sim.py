@@ -202,6 +202,10 @@ def test_bad_inputs_raise_clear_errors():
         sim.step(bad)
     with pytest.raises(ValueError, match="shape"):
         sim.step(torch.zeros(2, 22))
+    with pytest.raises(ValueError, match="bool tensor with 2 entries"):
+        sim.reset(torch.tensor([1.0, 0.0]))
+    with pytest.raises(ValueError, match="bool tensor with 2 entries"):
+        sim.reset(torch.tensor([True, False, True]))
     with pytest.raises(ValueError, match="num_worlds"):
         SimConfig(num_worlds=0)
     with pytest.raises(ValueError, match="initial_pose"):

@@ -408,6 +408,9 @@ class HandSimulator:
         if mask is None:
             self._t_reset_mask.fill_(True)
         else:
+            if not isinstance(mask, torch.Tensor) or mask.dtype != torch.bool or mask.numel() != n:
+                got = f"{mask.dtype} {tuple(mask.shape)}" if isinstance(mask, torch.Tensor) else type(mask).__name__
+                raise ValueError(f"reset mask must be a bool tensor with {n} entries (one per world), got {got}")
             self._t_reset_mask.copy_(mask.reshape(n))
         g = self.generator
         self._t_pick.random_(0, len(self.cfg.object.types), generator=g)
