@@ -362,7 +362,12 @@ class HandSimulator:
         self._wp_object_type = wp.from_torch(self.object_type, dtype=wp.int64)
         self._wp_object_size = wp.from_torch(self.object_size, dtype=wp.vec3)
         data = self.solver.mjw_data
-        self._episode_outputs = [
+        self._episode_outputs = [  # after the current state's joint_q, joint_qd views
+            self._target_q,
+            self._target_qd,
+            self._hold_pose,
+            self._hold_left,
+            self._variant,
             self._wp_object_type,
             self._wp_object_size,
             wp.from_torch(self.object_spawn_pos, dtype=wp.vec3),
@@ -382,7 +387,27 @@ class HandSimulator:
         inertia = np.zeros(3)
         if mesh is not None:
             inertia = np.diag(np.asarray(mesh.moment_inertia)) / max(float(mesh.mass), 1e-12) * cfg.object.mass
-        self._mesh_inertia = wp.vec3(*[float(x) for x in inertia])
+        m = self.model
+        self._object_shape_args = [
+            self._reset_mask,
+            self._wp_object_type,
+            self._wp_object_size,
+            self.shapes_per_world,
+            self._obj_shape,
+            self.bodies_per_world,
+            self._obj_body,
+            cfg.object.mass,
+            wp.vec3(*[float(x) for x in inertia]),
+            m.shape_scale,
+            m.shape_collision_radius,
+            m.shape_collision_aabb_lower,
+            m.shape_collision_aabb_upper,
+            m.body_mass,
+            m.body_inv_mass,
+            m.body_inertia,
+            m.body_inv_inertia,
+            m.body_com,
+        ]
 
     # ------------------------------------------------------------------ views
     @property
@@ -421,46 +446,11 @@ class HandSimulator:
             kernels.start_episodes,
             dim=n,
             inputs=[self._episode, self._reset_mask, self._pick, self._uniform, self._normal],
-            outputs=[
-                jq,
-                jqd,
-                self._target_q,
-                self._target_qd,
-                self._hold_pose,
-                self._hold_left,
-                self._variant,
-                *self._episode_outputs,
-            ],
+            outputs=[jq, jqd, *self._episode_outputs],
             device=self.device,
         )
         flags = self.model.select_body_variants(self._variant, bodies=self._variant_bodies)
-        wp.launch(
-            kernels.write_object_shapes,
-            dim=n,
-            inputs=[
-                self._reset_mask,
-                self._wp_object_type,
-                self._wp_object_size,
-                self.shapes_per_world,
-                self._obj_shape,
-                self.bodies_per_world,
-                self._obj_body,
-                self.cfg.object.mass,
-                self._mesh_inertia,
-            ],
-            outputs=[
-                self.model.shape_scale,
-                self.model.shape_collision_radius,
-                self.model.shape_collision_aabb_lower,
-                self.model.shape_collision_aabb_upper,
-                self.model.body_mass,
-                self.model.body_inv_mass,
-                self.model.body_inertia,
-                self.model.body_inv_inertia,
-                self.model.body_com,
-            ],
-            device=self.device,
-        )
+        wp.launch(kernels.write_object_shapes, dim=n, inputs=self._object_shape_args, device=self.device)
         inertial = int(newton.ModelFlags.BODY_INERTIAL_PROPERTIES)
         if self._constants_ready:
             # Fast path: the object's mass properties go to MuJoCo directly and its inverse weights are
