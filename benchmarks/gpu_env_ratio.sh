@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# One GPU call's worth of issue-3 measurement: simulator alone vs full env at N worlds (same call),
+# One GPU call's worth of issue-3 measurement: simulator alone (scripted, and replaying the env's
+# physics) vs full env at N worlds (same call),
 # the per-piece split of a decision with torch.profiler tables, and, if BASE_SRC names another
 # checkout's src/ folder, the full env of that code too (a before/after in the same call).
 # Results land in $OUT (or ./gpu_out): tp.jsonl/.txt, prof.txt, trace.txt, tp_base.jsonl/.txt.
@@ -13,7 +14,7 @@ out=$(cd "$out" && pwd)
 cd "$(dirname "$0")"
 nvidia-smi --query-gpu=name,driver_version --format=csv,noheader | tee "$out/card.txt"
 quiet() { grep -v '^Module ' | tee "$1"; }
-python throughput.py --mode both --worlds "$n" --decisions "$decisions" --out "$out/tp.jsonl" 2>&1 | quiet "$out/tp.txt"
+python throughput.py --mode all --worlds "$n" --decisions "$decisions" --out "$out/tp.jsonl" 2>&1 | quiet "$out/tp.txt"
 python profile_env.py --worlds "$n" --decisions 60 --trace "$out/trace.txt" 2>&1 | quiet "$out/prof.txt"
 if [ -n "${BASE_SRC:-}" ]; then
   PYTHONPATH="$BASE_SRC:${PYTHONPATH:-}" python throughput.py --mode env --worlds "$n" --decisions "$decisions" \

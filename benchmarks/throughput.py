@@ -1,11 +1,19 @@
 """Throughput of the ForceGrip simulator alone and of the full env (all transforms), same N, same run.
 
 Scripted hands close on their objects (flexion DoFs driven at -0.5 of the 5 deg/decision limit),
-episodes restart every 90 decisions (all worlds at once), so contacts are real. Prints one JSON line
-per configuration and, with --markdown, a table row for benchmarks/RESULTS.md.
+so contacts are real. Three loops, one JSON line each:
+
+- ``sim``: the simulator alone, all worlds restarted every 90 decisions, wrists held still.
+- ``env``: the full env (C6: every transform, sensor and reward; moving wrists; partial resets of the
+  worlds whose object left the hand), all worlds restarted every 90 decisions. The simulator's inputs
+  (reset masks with the generator state before each reset, actions, wrist trajectories) are recorded.
+- ``replay`` (runs after ``env``): a second simulator alone, fed exactly those recorded inputs, so it
+  does the same physics as the env did (the env's worlds cost more to simulate than ``sim``'s:
+  released, ejected and freshly reset objects). env / replay is the cost of everything the env adds
+  on top of the physics.
 
     python benchmarks/throughput.py --mode sim --worlds 1024 4096 8192 16384 --decisions 300
-    python benchmarks/throughput.py --mode env --worlds 8192 --decisions 300
+    python benchmarks/throughput.py --mode all --worlds 8192 --decisions 180
 """
 
 from __future__ import annotations
@@ -61,12 +69,36 @@ def bench_sim(n: int, decisions: int, device: str, warmup: int) -> dict:
     )
 
 
-def bench_env(n: int, decisions: int, device: str, warmup: int) -> dict:
+class SimInputRecorder:
+    """Wraps a simulator's ``reset`` and ``step`` to record their inputs while ``on`` (device copies;
+    the generator state before each reset, so a replay draws the same episodes)."""
+
+    def __init__(self, sim):
+        self.sim, self.calls, self.on = sim, [], False
+        self._reset, self._step = sim.reset, sim.step
+        sim.reset, sim.step = self.reset, self.step
+
+    def reset(self, mask=None):
+        if self.on:
+            m = None if mask is None else mask.clone()
+            self.calls.append(("reset", m, self.sim.generator.get_state()))
+        self._reset(mask)
+
+    def step(self, action):
+        if self.on:
+            traj = {k: v.clone() for k, v in self.sim.wrist_traj.items()}
+            self.calls.append(("step", action.clone(), traj))
+        self._step(action)
+
+
+def bench_env(n: int, decisions: int, device: str, warmup: int, recording: dict | None = None) -> dict:
+    """The full env loop; if ``recording`` is a dict, the simulator's inputs go into it (for ``bench_replay``)."""
     from forcegrip_rl.envs import EnvConfig, make_env
 
     mem0 = free_mem(device)
     t0 = time.perf_counter()
     env = make_env(EnvConfig(curriculum="C6", sim={"on_overflow": "warn"}), num_envs=n, device=device)
+    recorder = SimInputRecorder(env.base_env.sim) if recording is not None else None
     action = flexion_action(n, env.device)
     td = env.reset()
     for _ in range(warmup):
@@ -74,6 +106,8 @@ def bench_env(n: int, decisions: int, device: str, warmup: int) -> dict:
         _, td = env.step_and_maybe_reset(td)
     sync(device)
     t_setup = time.perf_counter() - t0
+    if recorder is not None:
+        recorder.on = True
     t0 = time.perf_counter()
     finished = torch.zeros((), device=env.device)
     for i in range(decisions):
@@ -84,6 +118,10 @@ def bench_env(n: int, decisions: int, device: str, warmup: int) -> dict:
         finished += out["next", "done"].sum()
     sync(device)
     dt = time.perf_counter() - t0
+    if recorder is not None:
+        recorder.on = False
+        sim = env.base_env.sim
+        recording.update(cfg=sim.cfg, calls=recorder.calls, final_dof_pos=sim.dof_pos.clone())
     return dict(
         mode="env",
         worlds=n,
@@ -98,9 +136,52 @@ def bench_env(n: int, decisions: int, device: str, warmup: int) -> dict:
     )
 
 
+def bench_replay(n: int, decisions: int, device: str, warmup: int, recording: dict) -> dict:
+    """A fresh simulator alone, fed the inputs ``bench_env`` recorded."""
+    from forcegrip_rl.sim import HandSimulator
+
+    cfg, calls = recording["cfg"], recording.pop("calls")
+    mem0 = free_mem(device)
+    t0 = time.perf_counter()
+    sim = HandSimulator(cfg)
+    for _ in range(warmup):
+        sim.step(calls[1][1] if calls[0][0] == "reset" else calls[0][1])
+    sync(device)
+    t_setup = time.perf_counter() - t0
+    steps = 0
+    t0 = time.perf_counter()
+    for kind, x, extra in calls:
+        if kind == "reset":
+            sim.generator.set_state(extra)
+            sim.reset(x)
+        else:
+            for k, v in extra.items():
+                sim.wrist_traj[k].copy_(v)
+            sim.step(x)
+            steps += 1
+    sync(device)
+    dt = time.perf_counter() - t0
+    assert steps == decisions, (steps, decisions)
+    return dict(
+        mode="replay",
+        worlds=n,
+        decisions=decisions,
+        seconds=dt,
+        setup_s=t_setup,
+        agent_steps_per_s=n * decisions / dt,
+        physics_steps_per_s=n * decisions * cfg.substeps / dt,
+        max_contacts_per_world=sim.max_contacts_seen / n,
+        mean_grip_kgf=float(sim.grip_kgf.mean()),
+        gpu_mem_gib=mem0 - free_mem(device),
+        # how closely the replay reproduced the env's physics (0 on the CPU; GPU atomics may reorder)
+        final_dof_pos_max_diff_rad=float((sim.dof_pos - recording["final_dof_pos"]).abs().max()),
+    )
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--mode", choices=["sim", "env", "both"], default="sim")
+    p.add_argument("--mode", choices=["sim", "env", "both", "all"], default="sim",
+                   help="both = sim + env; all = sim + env + replay (the env's physics, simulator alone)")
     p.add_argument("--worlds", type=int, nargs="+", default=[4])
     p.add_argument("--decisions", type=int, default=180)
     p.add_argument("--warmup", type=int, default=10)
@@ -109,10 +190,16 @@ def main():
     args = p.parse_args()
     wp.config.quiet = True
     card = torch.cuda.get_device_name() if args.device.startswith("cuda") else "cpu"
-    modes = ["sim", "env"] if args.mode == "both" else [args.mode]
+    modes = {"both": ["sim", "env"], "all": ["sim", "env", "replay"]}.get(args.mode, [args.mode])
     for n in args.worlds:
         for mode in modes:
-            r = (bench_sim if mode == "sim" else bench_env)(n, args.decisions, args.device, args.warmup)
+            if mode == "sim":
+                r = bench_sim(n, args.decisions, args.device, args.warmup)
+            elif mode == "env":
+                recording = {} if "replay" in modes else None
+                r = bench_env(n, args.decisions, args.device, args.warmup, recording)
+            else:
+                r = bench_replay(n, args.decisions, args.device, args.warmup, recording)
             r.update(card=card, date=time.strftime("%Y-%m-%d"))
             line = json.dumps(r)
             print(line, flush=True)
