@@ -25,7 +25,6 @@ import time
 import numpy as np
 import torch
 import warp as wp
-
 from benchmarks_common import flexion_action, sync
 
 
@@ -54,19 +53,19 @@ def bench_sim(n: int, decisions: int, device: str, warmup: int) -> dict:
     sync(device)
     dt = time.perf_counter() - t0
     overflow = sim.check_overflow() + sim.overflow_count
-    return dict(
-        mode="sim",
-        worlds=n,
-        decisions=decisions,
-        seconds=dt,
-        setup_s=t_setup,
-        agent_steps_per_s=n * decisions / dt,
-        physics_steps_per_s=n * decisions * sim.cfg.substeps / dt,
-        max_contacts_per_world=sim.max_contacts_seen / n,
-        overflow_worlds=overflow,
-        mean_grip_kgf=float(sim.grip_kgf.mean()),
-        gpu_mem_gib=mem0 - free_mem(device),
-    )
+    return {
+        "mode": "sim",
+        "worlds": n,
+        "decisions": decisions,
+        "seconds": dt,
+        "setup_s": t_setup,
+        "agent_steps_per_s": n * decisions / dt,
+        "physics_steps_per_s": n * decisions * sim.cfg.substeps / dt,
+        "max_contacts_per_world": sim.max_contacts_seen / n,
+        "overflow_worlds": overflow,
+        "mean_grip_kgf": float(sim.grip_kgf.mean()),
+        "gpu_mem_gib": mem0 - free_mem(device),
+    }
 
 
 class SimInputRecorder:
@@ -122,18 +121,18 @@ def bench_env(n: int, decisions: int, device: str, warmup: int, recording: dict 
         recorder.on = False
         sim = env.base_env.sim
         recording.update(cfg=sim.cfg, calls=recorder.calls, final_dof_pos=sim.dof_pos.clone())
-    return dict(
-        mode="env",
-        worlds=n,
-        decisions=decisions,
-        seconds=dt,
-        setup_s=t_setup,
-        agent_steps_per_s=n * decisions / dt,
-        physics_steps_per_s=n * decisions * 4 / dt,
-        mean_reward=float(out["next", "reward"].mean()),
-        gpu_mem_gib=mem0 - free_mem(device),
-        episode_ends_per_decision=float(finished) / decisions,
-    )
+    return {
+        "mode": "env",
+        "worlds": n,
+        "decisions": decisions,
+        "seconds": dt,
+        "setup_s": t_setup,
+        "agent_steps_per_s": n * decisions / dt,
+        "physics_steps_per_s": n * decisions * 4 / dt,
+        "mean_reward": float(out["next", "reward"].mean()),
+        "gpu_mem_gib": mem0 - free_mem(device),
+        "episode_ends_per_decision": float(finished) / decisions,
+    }
 
 
 def bench_replay(n: int, decisions: int, device: str, warmup: int, recording: dict) -> dict:
@@ -162,20 +161,20 @@ def bench_replay(n: int, decisions: int, device: str, warmup: int, recording: di
     sync(device)
     dt = time.perf_counter() - t0
     assert steps == decisions, (steps, decisions)
-    return dict(
-        mode="replay",
-        worlds=n,
-        decisions=decisions,
-        seconds=dt,
-        setup_s=t_setup,
-        agent_steps_per_s=n * decisions / dt,
-        physics_steps_per_s=n * decisions * cfg.substeps / dt,
-        max_contacts_per_world=sim.max_contacts_seen / n,
-        mean_grip_kgf=float(sim.grip_kgf.mean()),
-        gpu_mem_gib=mem0 - free_mem(device),
+    return {
+        "mode": "replay",
+        "worlds": n,
+        "decisions": decisions,
+        "seconds": dt,
+        "setup_s": t_setup,
+        "agent_steps_per_s": n * decisions / dt,
+        "physics_steps_per_s": n * decisions * cfg.substeps / dt,
+        "max_contacts_per_world": sim.max_contacts_seen / n,
+        "mean_grip_kgf": float(sim.grip_kgf.mean()),
+        "gpu_mem_gib": mem0 - free_mem(device),
         # how closely the replay reproduced the env's physics (0 on the CPU; GPU atomics may reorder)
-        final_dof_pos_max_diff_rad=float((sim.dof_pos - recording["final_dof_pos"]).abs().max()),
-    )
+        "final_dof_pos_max_diff_rad": float((sim.dof_pos - recording["final_dof_pos"]).abs().max()),
+    }
 
 
 def main():
