@@ -13,7 +13,6 @@ import time
 
 import torch
 import warp as wp
-
 from benchmarks_common import flexion_action
 
 

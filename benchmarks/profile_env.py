@@ -13,8 +13,7 @@ import time
 
 import torch
 import warp as wp
-
-from benchmarks_common import flexion_action, sync  # noqa: F401  (same folder)
+from benchmarks_common import flexion_action, sync
 
 
 def timed(fn, reps, device, name=""):

@@ -13,8 +13,8 @@ import warp as wp
 wp.config.quiet = True
 torch.set_num_threads(1)
 
-from forcegrip_rl.recipes.config import load_config  # noqa: E402
-from forcegrip_rl.recipes.ppo import train  # noqa: E402
+from forcegrip_rl.recipes.config import load_config
+from forcegrip_rl.recipes.ppo import train
 
 out = sys.argv[1]
 epochs = int(sys.argv[2]) if len(sys.argv) > 2 else 2

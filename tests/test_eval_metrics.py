@@ -49,7 +49,7 @@ def test_esr():
 def test_per_step_means_over_finished_episodes():
     values = torch.arange(21, dtype=torch.float32).reshape(3, 7)
     # Finished decisions: env 0 t0..5 (0..5) and all of env 2 (14..20).
-    expected = (sum(range(0, 6)) + sum(range(14, 21))) / 13
+    expected = (sum(range(6)) + sum(range(14, 21))) / 13
     assert mean_over_finished(values, DONE) == pytest.approx(expected)
     fr = torch.full((3, 7, 1), 0.25)
     pr = torch.full((3, 7, 1), 0.75)

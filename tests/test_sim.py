@@ -90,7 +90,7 @@ def test_partial_reset_leaves_other_worlds_untouched(flexion_mask):
     ref, sim = make(3), make(3)
     a = torch.zeros(3, 23)
     a[:, flexion_mask] = -0.4
-    jq = lambda s: s._torch_state(s.state_0)[0].clone()  # noqa: E731
+    jq = lambda s: s._torch_state(s.state_0)[0].clone()
     for _ in range(16):
         ref.step(a)
         sim.step(a)
@@ -266,7 +266,7 @@ def test_integrate_wrist_is_semi_implicit_euler():
     v0, w0 = torch.randn(n, 3, generator=g), torch.randn(n, 3, generator=g)
     v, w = v0.clone(), w0.clone()
     traj = {k: torch.zeros(n, S, 4 if k == "quat" else 3) for k in ("pos", "quat", "lin_vel", "ang_vel")}
-    v3 = lambda t: wp.from_torch(t, dtype=wp.vec3)  # noqa: E731
+    v3 = lambda t: wp.from_torch(t, dtype=wp.vec3)
     wp.launch(
         integrate_wrist,
         dim=n,

@@ -15,7 +15,7 @@ from importlib import resources
 
 import numpy as np
 
-__all__ = ["HandSpec", "load_hand_spec", "load_hand_json"]
+__all__ = ["HandSpec", "load_hand_json", "load_hand_spec"]
 
 TIP_NAMES = ("Hand_ThumbTip", "Hand_IndexTip", "Hand_MiddleTip", "Hand_RingTip", "Hand_PinkyTip")
 DOF_FRAME_AXIS = {"twist": 0, "swingY": 1, "swingZ": 2}

@@ -76,7 +76,7 @@ class EnvConfig:
         self.schedule = tuple(int(s) for s in self.schedule)
 
     @classmethod
-    def from_dict(cls, d: dict) -> "EnvConfig":
+    def from_dict(cls, d: dict) -> EnvConfig:
         """Build from a dict, rejecting unknown keys with the list of valid ones."""
         return dataclass_from_dict(cls, d, "EnvConfig")
 

@@ -54,7 +54,7 @@ class ForceGripEnv(EnvBase):
         self.generator = self.sim.generator
         """The one random generator of the env and its transforms (its state is the env's RNG state)."""
         n = sim_cfg.num_worlds
-        f = lambda *s: Unbounded(shape=(n, *s), dtype=torch.float32, device=self.device)  # noqa: E731
+        f = lambda *s: Unbounded(shape=(n, *s), dtype=torch.float32, device=self.device)
         self.observation_spec = Composite(
             obs=Composite(hand=f(HAND_DIM), shape=(n,), device=self.device),
             gravity=f(3),
@@ -68,7 +68,7 @@ class ForceGripEnv(EnvBase):
         )
         self.action_spec = Bounded(-1.0, 1.0, shape=(n, 23), dtype=torch.float32, device=self.device)
         self.reward_spec = f(1)
-        bool_spec = lambda: Categorical(2, shape=(n, 1), dtype=torch.bool, device=self.device)  # noqa: E731
+        bool_spec = lambda: Categorical(2, shape=(n, 1), dtype=torch.bool, device=self.device)
         self.done_spec = Composite(done=bool_spec(), terminated=bool_spec(), shape=(n,), device=self.device)
         self._obj_type = torch.zeros(n, dtype=torch.int32, device=self.device)
         self._obj_size = torch.zeros(n, 3, device=self.device)

@@ -25,7 +25,6 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import json
-import tomllib
 import types
 import typing
 from collections.abc import Mapping, Sequence
@@ -33,6 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+import tomllib
 import torch
 
 from forcegrip_rl.models import ModelConfig

@@ -52,8 +52,8 @@ from torchrl.objectives.value import GAE
 from tqdm import tqdm
 
 from forcegrip_rl.eval.metrics import episode_success_ratio
-from forcegrip_rl.recipes import distributed
 from forcegrip_rl.models import ForceGripAgent, format_parameter_counts, make_agent, parameter_counts
+from forcegrip_rl.recipes import distributed
 from forcegrip_rl.recipes.config import (
     ConfigError,
     PPOConfig,

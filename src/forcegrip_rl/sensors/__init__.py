@@ -8,12 +8,12 @@ from forcegrip_rl.sensors.geometry import OBJ_BOX, OBJ_CYLINDER, OBJ_ELLIPSOID, 
 from forcegrip_rl.sensors.kernels import MESH_MAX_DIST, ClosestPointSensor, ObjectGeometry, VoxelSensor
 
 __all__ = [
-    "OBJ_ELLIPSOID",
+    "MESH_MAX_DIST",
     "OBJ_BOX",
     "OBJ_CYLINDER",
+    "OBJ_ELLIPSOID",
     "OBJ_MESH",
-    "MESH_MAX_DIST",
-    "ObjectGeometry",
     "ClosestPointSensor",
+    "ObjectGeometry",
     "VoxelSensor",
 ]

@@ -21,9 +21,9 @@ import warp as wp
 wp.set_module_options({"enable_backward": False})  # forward-only sensors
 
 __all__ = [
-    "OBJ_ELLIPSOID",
     "OBJ_BOX",
     "OBJ_CYLINDER",
+    "OBJ_ELLIPSOID",
     "OBJ_MESH",
     "SurfacePoint",
     "box_surface",

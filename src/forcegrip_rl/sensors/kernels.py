@@ -25,8 +25,8 @@ wp.set_module_options({"enable_backward": False})  # forward-only sensors
 
 __all__ = [
     "MESH_MAX_DIST",
-    "ObjectGeometry",
     "ClosestPointSensor",
+    "ObjectGeometry",
     "VoxelSensor",
     "closest_point_kernel",
     "voxel_occupancy_kernel",

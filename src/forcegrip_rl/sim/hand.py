@@ -14,10 +14,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import newton
 import numpy as np
 import warp as wp
 
-import newton
 from forcegrip_rl.assets import HandSpec
 
 __all__ = ["HandConfig", "HandIndices", "add_hand"]

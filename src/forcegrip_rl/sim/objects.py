@@ -15,10 +15,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import newton
 import numpy as np
 import warp as wp
-
-import newton
 
 __all__ = [
     "OBJECT_TYPES",

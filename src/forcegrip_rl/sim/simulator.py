@@ -21,12 +21,12 @@ import math
 import warnings
 from dataclasses import dataclass, field
 
+import newton
 import numpy as np
 import torch
 import warp as wp
-
-import newton
 from newton.sensors import SensorContact
+
 from forcegrip_rl.assets import HandSpec, load_hand_spec
 from forcegrip_rl.sim import kernels
 from forcegrip_rl.sim.hand import HandConfig, add_hand
@@ -289,7 +289,7 @@ class HandSimulator:
         self.iteration_limit_count = 0
         """Worlds (summed over checks) whose solver hit its iteration or line-search limit (GPU only)."""
 
-        f = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float32, device=dev)  # noqa: E731
+        f = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float32, device=dev)
         self.dof_lower, self.dof_upper = f(spec.dof_lower), f(spec.dof_upper)
         self._init_pose = f(_open_pose(spec) if cfg.initial_pose == "open" else np.zeros(23))
         self._wp_tip_body = wp.array(np.asarray(spec.tip_body, dtype=np.int32), dtype=wp.int32, device=self.device)
@@ -310,7 +310,7 @@ class HandSimulator:
         self.object_quat = torch.zeros(n, 4, device=dev)
         self.gravity_dir = torch.zeros(n, 3, device=dev)
         self.grip_kgf = torch.zeros(n, device=dev)
-        v3 = lambda t: wp.from_torch(t, dtype=wp.vec3)  # noqa: E731
+        v3 = lambda t: wp.from_torch(t, dtype=wp.vec3)
         self._output_arrays = [
             v3(self.joint_pos),
             v3(self.tip_pos),

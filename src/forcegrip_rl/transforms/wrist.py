@@ -54,7 +54,7 @@ class WristMotion(Transform):
             self._lin, self._ang = torch.zeros(n, S, 3, device=dev), torch.zeros(n, S, 3, device=dev)
             self._moving = torch.zeros(n, dtype=torch.uint8, device=dev)
             traj = self._sim.wrist_traj
-            v3 = lambda t: wp.from_torch(t, dtype=wp.vec3)  # noqa: E731
+            v3 = lambda t: wp.from_torch(t, dtype=wp.vec3)
             self._arrays = (
                 [v3(self._lin), v3(self._ang), wp.from_torch(self._moving, dtype=wp.uint8)],
                 [v3(self._v), v3(self._w), v3(traj["pos"]), wp.from_torch(traj["quat"], dtype=wp.quat)]
