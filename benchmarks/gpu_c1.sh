@@ -5,8 +5,11 @@
 # through the device tool's 16 MiB-per-file limit.
 #   bash benchmarks/gpu_c1.sh [TRAIN_SECONDS] [RUN_DIR]
 # Re-running with the same RUN_DIR resumes the run (exactly, from its last periodic checkpoint).
-# A later session continues from the pieces: copy them (and log.csv) into a folder, e.g. .c1ckpt/,
-# that the call carries, and set CKPT_IN=.c1ckpt; they are joined into RUN_DIR/checkpoints first.
+# A later session continues from the pieces: copy them (and log.csv) into an ignored folder, e.g.
+# .device/c1ckpt/. With the optimizer state they are ~19 MB, too much to ride with a bundle half
+# (~47 MiB; 64 MiB per call), so carry that folder in a call of its own on the same warm machine
+# (`cp -r .device/c1ckpt /tmp/c1ckpt`), then set CKPT_IN=/tmp/c1ckpt; the pieces are joined into
+# RUN_DIR/checkpoints first.
 # EXTRA (more --set overrides), EVAL_EPISODES (default 4096) and SQUEEZE_EPISODES (per level, default
 # 64) serve small CPU trials of this script.
 set -uo pipefail
