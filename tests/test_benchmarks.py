@@ -1,0 +1,20 @@
+"""The throughput benchmark's replay loop (issue 3's ratio) must do exactly the env's physics."""
+
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+
+import throughput  # noqa: E402  (benchmarks/ is not a package)
+
+
+def test_replay_reproduces_the_env_physics():
+    recording = {}
+    env = throughput.bench_env(3, 12, "cpu", warmup=2, recording=recording)
+    calls = recording["calls"]
+    assert sum(kind == "step" for kind, *_ in calls) == 12
+    assert calls[0][0] == "reset" and calls[0][1] is None  # the loop's full reset comes first
+    assert sum(kind == "reset" for kind, *_ in calls) == 13  # plus the env's reset path every decision
+    replay = throughput.bench_replay(3, 12, "cpu", warmup=2, recording=recording)
+    assert replay["final_dof_pos_max_diff_rad"] == 0.0
+    assert env["worlds"] == replay["worlds"] == 3
