@@ -5,7 +5,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
-import throughput  # noqa: E402  (benchmarks/ is not a package)
+import throughput  # benchmarks/ is not a package
 
 
 def test_replay_reproduces_the_env_physics():
