@@ -21,6 +21,7 @@ from forcegrip_rl.transforms import (
     VoxelSensors,
     WristMotion,
 )
+from forcegrip_rl.transforms.observations import OBJECT_PARTS, TASK_PARTS
 
 __all__ = ["make_env", "make_sim_config"]
 
@@ -49,9 +50,7 @@ def make_sim_config(cfg: EnvConfig, num_envs: int, device, seed: int) -> SimConf
     )
 
 
-def make_env(
-    cfg: EnvConfig | None = None, num_envs: int = 4, device="cpu", seed: int = 0
-) -> ForceGripTransformedEnv:
+def make_env(cfg: EnvConfig | None = None, num_envs: int = 4, device="cpu", seed: int = 0) -> ForceGripTransformedEnv:
     """Build the ForceGrip env: ``ForceGripEnv`` + trigger, trigger history, wrist motion, voxel and
     surface sensors, force and proximity rewards, observation groups ("obs": hand, object, gvs, lvs,
     task), a 90-decision limit (StepCounter, truncation) and episode reward sums.
@@ -83,8 +82,8 @@ def make_env(
         SurfaceSensors(spec, num_envs, base.sim.device),
         ForceReward(cfg.f_max, cfg.force_reward_coef),
         ProximityReward(spec.proximity_weight, cfg.proximity_coef, enabled=cfg.proximity_reward),
-        CatTensors(["gravity", "closest", "normals"], ("obs", "object"), del_keys=False),
-        CatTensors(["contact_force", "trigger_history", "prev_action"], ("obs", "task"), del_keys=False),
+        CatTensors(list(OBJECT_PARTS), ("obs", "object"), del_keys=False, sort=False),
+        CatTensors(list(TASK_PARTS), ("obs", "task"), del_keys=False, sort=False),
         StepCounter(max_steps=cfg.episode_length),
         RewardSum(),
     ]

@@ -1,6 +1,6 @@
 """ForceGrip's env transforms: trigger, wrist motion, geometry sensors, rewards, flat observation."""
 
-from forcegrip_rl.transforms.observations import FLAT_LAYOUT, FlatObservation
+from forcegrip_rl.transforms.observations import FLAT_LAYOUT, FLAT_SIZE, FlatObservation, unity_x_mask
 from forcegrip_rl.transforms.rewards import ForceReward, ProximityReward, force_reward, proximity_reward
 from forcegrip_rl.transforms.sensing import SurfaceSensors, VoxelSensors
 from forcegrip_rl.transforms.trigger import TriggerHistory, TriggerSignal
@@ -8,6 +8,7 @@ from forcegrip_rl.transforms.wrist import WristMotion
 
 __all__ = [
     "FLAT_LAYOUT",
+    "FLAT_SIZE",
     "FlatObservation",
     "ForceReward",
     "ProximityReward",
@@ -18,4 +19,5 @@ __all__ = [
     "WristMotion",
     "force_reward",
     "proximity_reward",
+    "unity_x_mask",
 ]

@@ -7,7 +7,7 @@ import torch
 from torchrl.data import Composite, Unbounded
 from torchrl.envs import Transform
 
-__all__ = ["FLAT_LAYOUT", "FlatObservation"]
+__all__ = ["FLAT_LAYOUT", "FLAT_SIZE", "OBJECT_PARTS", "TASK_PARTS", "FlatObservation", "unity_x_mask"]
 
 FLAT_LAYOUT = (
     (("obs", "hand"), 186, False),  # positions (3-vectors: 66), then joint-space blocks
@@ -21,6 +21,28 @@ FLAT_LAYOUT = (
     ("prev_action", 23, False),
 )
 """(key, size, is a list of 3-vectors) in the order of meta_hand.json's observation_layout."""
+FLAT_SIZE = sum(size for _, size, _ in FLAT_LAYOUT)  # 3023
+HAND_VEC3_SPANS = ((0, 66), (89, 140))
+"""Spans of ("obs", "hand") that are 3-vectors: joint/tip positions and link velocities."""
+OBJECT_PARTS = ("closest", "gravity", "normals")
+"""The concatenation order of ("obs", "object") (141 values)."""
+TASK_PARTS = ("contact_force", "prev_action", "trigger_history")
+"""The concatenation order of ("obs", "task") (86 values)."""
+
+
+def unity_x_mask(device=None) -> torch.Tensor:
+    """(3023,) bool, True at the x component of every 3-vector of the flat observation: the values
+    whose sign differs between our OVR wrist frame and the Unity policy's frame."""
+    mask = torch.zeros(FLAT_SIZE, dtype=torch.bool)
+    offset = 0
+    for key, size, vec3 in FLAT_LAYOUT:
+        if vec3:
+            mask[offset : offset + size : 3] = True
+        elif key == ("obs", "hand"):
+            for lo, hi in HAND_VEC3_SPANS:
+                mask[offset + lo : offset + hi : 3] = True
+        offset += size
+    return mask.to(device)
 
 
 class FlatObservation(Transform):
@@ -34,22 +56,16 @@ class FlatObservation(Transform):
             raise ValueError(f"FlatObservation.frame must be 'ovr' or 'unity', got {frame!r}")
         super().__init__(in_keys=[k for k, _, _ in FLAT_LAYOUT], out_keys=["observation_flat"])
         self.frame = frame
+        self._negate = None  # unity_x_mask on the env's device, made at the first call
 
     def _flat(self, td):
         n = td.batch_size[0]
-        parts = []
-        for key, size, vec3 in FLAT_LAYOUT:
-            x = td.get(key).reshape(n, size)
-            if self.frame == "unity":
-                if vec3:  # in-place sign flip on a copy: no host-to-device constant per call
-                    x = x.view(n, -1, 3).clone()
-                    x[..., 0] *= -1.0
-                elif key == ("obs", "hand"):  # positions (66) and link velocities (51) are 3-vectors
-                    x = x.clone()
-                    x[:, 0:66:3] *= -1.0
-                    x[:, 89:140:3] *= -1.0
-            parts.append(x.reshape(n, size))
-        td.set("observation_flat", torch.cat(parts, dim=1))
+        flat = torch.cat([td.get(key).reshape(n, size) for key, size, _ in FLAT_LAYOUT], dim=1)
+        if self.frame == "unity":
+            if self._negate is None or self._negate.device != flat.device:
+                self._negate = unity_x_mask(flat.device)
+            flat = torch.where(self._negate, -flat, flat)
+        td.set("observation_flat", flat)
         return td
 
     def _call(self, next_tensordict):
@@ -60,8 +76,7 @@ class FlatObservation(Transform):
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         n = observation_spec.shape
-        total = sum(s for _, s, _ in FLAT_LAYOUT)
         observation_spec["observation_flat"] = Unbounded(
-            shape=(*n, total), dtype=torch.float32, device=observation_spec.device
+            shape=(*n, FLAT_SIZE), dtype=torch.float32, device=observation_spec.device
         )
         return observation_spec
