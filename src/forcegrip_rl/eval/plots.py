@@ -15,7 +15,7 @@ import torch
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-__all__ = ["can_squeeze_figure", "read_log", "training_curves"]
+__all__ = ["can_squeeze_figure", "read_log", "tracking_figure", "training_curves"]
 
 
 def _save(fig: Figure, path: str | Path) -> Path:
@@ -47,6 +47,37 @@ def can_squeeze_figure(
     ax.set_ylim(bottom=0.0)
     ax.set_title(title if r is None else f"{title} (r = {r:.3f})")
     ax.legend(loc="upper left")
+    return _save(fig, path)
+
+
+def tracking_figure(
+    trigger: torch.Tensor,
+    grip_kgf: torch.Tensor,
+    episode_start: torch.Tensor,
+    path: str | Path,
+    *,
+    dt: float,
+    f_max: float = 10.0,
+    title: str = "Grip force tracking",
+    max_panels: int = 4,
+) -> Path:
+    """Target ``f_max * u(t)`` and measured total grip [kgf] against time [s], one panel per world
+    (first ``max_panels``), with the decisions where a new episode started marked. Inputs (T, W)."""
+    worlds = min(trigger.shape[1], max_panels)
+    t = torch.arange(trigger.shape[0]) * dt
+    fig = Figure(figsize=(7.0, 1.9 * worlds + 0.6))
+    axes = [fig.add_subplot(worlds, 1, k + 1) for k in range(worlds)]
+    for k, ax in enumerate(axes):
+        ax.plot(t.numpy(), (f_max * trigger[:, k]).numpy(), "k--", lw=1.0, label="target 10 kgf x u")
+        ax.plot(t.numpy(), grip_kgf[:, k].numpy(), lw=1.2, label="measured grip")
+        for start in t[1:][episode_start[1:, k].bool()]:  # the first decision always starts one
+            ax.axvline(float(start), color="r", lw=0.8, alpha=0.6)
+        ax.set_ylabel(f"world {k}\n[kgf]")
+        ax.set_ylim(bottom=0.0)
+        ax.grid(alpha=0.3)
+    axes[0].set_title(title)
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[-1].set_xlabel("time [s] (red: object lost, new episode)")
     return _save(fig, path)
 
 

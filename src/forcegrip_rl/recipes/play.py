@@ -1,0 +1,266 @@
+"""Play a trained policy (a checkpoint, or an exported ONNX file) against a trigger profile and
+plot how its grip force follows it: target 10 kgf x u(t) and measured total grip [kgf] over time.
+
+    python -m forcegrip_rl.recipes.play --policy runs/c1 --profile ramp --seconds 10
+    python -m forcegrip_rl.recipes.play --policy runs/c1/export/policy_epoch000290_unity.onnx --profile sine
+    python -m forcegrip_rl.recipes.play --policy runs/c1 --profile my_trigger.csv --object can
+
+Profiles: ``ramp`` (0 -> 1 -> 0), ``steps`` (0, 0.25, 0.5, 0.75, 1, 0.5, 0 held in turn), ``sine``
+(0.5 + 0.4 sin(2 pi 0.25 Hz t)), or a text/CSV file with one trigger value in [0, 1] per decision
+(30 Hz; first column). One world per ``--worlds``, each with its own random object of ``--object``
+(``random``: sphere, box or cylinder; or one of them; ``can``), wrists still unless ``--wrist-motion``.
+An episode lasts the whole profile; a world whose object leaves the hand starts a new one (marked in
+the plot). Writes ``play_<profile>.png``, ``.csv`` (per decision and world) and ``.json`` (mean
+|grip - target| and Pearson r after ``--settle`` seconds) to ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from forcegrip_rl.eval.metrics import pearson_r
+from forcegrip_rl.eval.plots import tracking_figure
+from forcegrip_rl.recipes.config import ConfigError, resolve_device
+from forcegrip_rl.recipes.evaluate import build_env, load_agent
+from forcegrip_rl.recipes.ppo import CheckpointError, load_checkpoint, make_env
+from forcegrip_rl.transforms import TriggerSignal, WristMotion
+
+__all__ = ["PROFILES", "main", "play", "trigger_profile"]
+
+PROFILES = ("ramp", "steps", "sine")
+DECISION_HZ = 30.0
+F_MAX_KGF = 10.0
+OBJECTS = ("random", "sphere", "box", "cylinder", "can")
+
+
+def trigger_profile(profile: str, decisions: int) -> torch.Tensor:
+    """(T,) trigger values in [0, 1], one per decision: a named profile over ``decisions``, or the
+    first column of a text/CSV file (its own length; ``decisions`` ignored)."""
+    t = torch.arange(decisions, dtype=torch.float64)
+    if profile == "ramp":
+        u = 1.0 - (2.0 * t / max(decisions - 1, 1) - 1.0).abs()
+    elif profile == "steps":
+        levels = torch.tensor([0.0, 0.25, 0.5, 0.75, 1.0, 0.5, 0.0], dtype=torch.float64)
+        u = levels[(t * len(levels) / decisions).long().clamp(max=len(levels) - 1)]
+    elif profile == "sine":
+        u = 0.5 + 0.4 * torch.sin(2.0 * math.pi * 0.25 * t / DECISION_HZ)
+    else:
+        path = Path(profile)
+        if not path.is_file():
+            raise ValueError(f"profile must be one of {PROFILES} or a file of trigger values, got {profile!r}")
+        values = []
+        for i, line in enumerate(path.read_text().splitlines(), 1):
+            cell = line.split(",")[0].strip()
+            if not cell or cell.startswith("#"):
+                continue
+            try:
+                values.append(float(cell))
+            except ValueError:
+                raise ValueError(f"{path}:{i}: not a number: {cell!r}") from None
+        u = torch.tensor(values, dtype=torch.float64)
+        if len(u) == 0:
+            raise ValueError(f"{path} holds no trigger values")
+        bad = ~torch.isfinite(u) | (u < 0.0) | (u > 1.0)
+        if bad.any():
+            i = int(bad.nonzero()[0])
+            raise ValueError(f"{path}: trigger values must be in [0, 1]; value {i + 1} is {float(u[i])}")
+    return u.float()
+
+
+def _onnx_policy(path: Path) -> tuple[Callable[[TensorDictBase], TensorDictBase], str]:
+    """An exported policy as a td -> td callable (reads "observation_flat", writes "action"), and its frame."""
+    try:
+        import onnxruntime as ort
+    except ImportError as err:
+        raise ImportError(
+            f"playing an ONNX policy needs onnxruntime: pip install 'forcegrip-rl[export]' ({err})"
+        ) from err
+    layout_path = path.with_suffix(path.suffix + ".json")
+    frame = json.loads(layout_path.read_text())["input"]["frame"] if layout_path.is_file() else "unity"
+    session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    name = session.get_inputs()[0].name
+
+    def policy(td: TensorDictBase) -> TensorDictBase:
+        obs = td.get("observation_flat")
+        action = session.run(None, {name: obs.detach().cpu().numpy()})[0]
+        td.set("action", torch.from_numpy(action).to(obs.device))
+        return td
+
+    return policy, frame
+
+
+def _object_overrides(obj: str) -> dict[str, Any]:
+    if obj not in OBJECTS:
+        raise ConfigError(f"--object must be one of {OBJECTS}, got {obj!r}")
+    if obj == "can":
+        return {"object_shape": "can"}
+    if obj == "random":
+        return {}
+    return {"sim": {"object": {"types": [obj]}}}
+
+
+@torch.no_grad()
+def play(
+    policy_path: str | Path,
+    profile: str = "ramp",
+    *,
+    seconds: float = 10.0,
+    worlds: int = 4,
+    obj: str = "random",
+    wrist_motion: bool = False,
+    settle: float = 1.0,
+    device: str = "auto",
+    seed: int = 7,
+) -> dict[str, Any]:
+    """Run the policy at ``policy_path`` (checkpoint file, run directory or ``.onnx``) against the
+    trigger profile; returns per-decision traces (trigger, target and grip [kgf], episode starts) and
+    the tracking summary."""
+    policy_path = Path(policy_path)
+    u = trigger_profile(profile, max(1, round(seconds * DECISION_HZ)))
+    steps = len(u)
+    overrides = {"episode_length": steps + 1, **_object_overrides(obj)}
+    dev = resolve_device(device)
+    torch.manual_seed(seed)
+    if policy_path.suffix == ".onnx":
+        if not policy_path.is_file():
+            raise CheckpointError(f"ONNX policy {policy_path} does not exist")
+        policy, frame = _onnx_policy(policy_path)
+        env = make_env({**overrides, "flat_observation": True, "flat_frame": frame}, worlds, dev, seed)
+        source = {"onnx": str(policy_path)}
+    else:
+        ckpt = load_checkpoint(policy_path)
+        cfg, agent = load_agent(ckpt, dev)
+        env = build_env(cfg, ckpt, worlds, dev, seed, overrides)
+        policy = agent.policy
+        source = {"checkpoint": ckpt["path"], "epoch": ckpt["epoch"]}
+    trigger = next(t for t in env.transform if isinstance(t, TriggerSignal))
+    next(t for t in env.transform if isinstance(t, WristMotion)).enabled = wrist_motion
+    levels = u.to(env.device)
+    trigger.fixed_levels = levels[0].expand(worlds)
+    td = env.reset()
+    rows_u, rows_grip, rows_start = [], [], []
+    started = torch.ones(worlds, dtype=torch.bool, device=env.device)
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        for i in range(steps):
+            trigger.fixed_levels = levels[min(i + 1, steps - 1)].expand(worlds)
+            out, td = env.step_and_maybe_reset(policy(td))
+            rows_u.append(out["next", "stats", "trigger"].reshape(worlds))
+            rows_grip.append(out["next", "stats", "grip_kgf"].reshape(worlds))
+            rows_start.append(started.clone())
+            started = out["next", "done"].reshape(worlds).clone()
+    env.close()
+    trig = torch.stack(rows_u).cpu()  # (T, W)
+    grip = torch.stack(rows_grip).cpu()
+    starts = torch.stack(rows_start).cpu()
+    target = F_MAX_KGF * trig
+    keep = torch.arange(steps) >= round(settle * DECISION_HZ)
+    err = (grip - target)[keep].abs()
+    return {
+        **source,
+        "profile": profile,
+        "object": obj,
+        "wrist_motion": wrist_motion,
+        "decisions": steps,
+        "worlds": worlds,
+        "settle_s": settle,
+        "mean_abs_error_kgf": float(err.mean()) if err.numel() else math.nan,
+        "pearson_r": pearson_r(target[keep].flatten(), grip[keep].flatten()) if int(keep.sum()) >= 2 else math.nan,
+        "episode_starts": int(starts[1:].sum()),
+        "trigger": trig.tolist(),
+        "grip_kgf": grip.tolist(),
+        "episode_start": starts.tolist(),
+    }
+
+
+def _write(result: dict[str, Any], out: Path) -> list[Path]:
+    name = Path(result["profile"]).stem if Path(result["profile"]).suffix else result["profile"]
+    stem = out / f"play_{name}"
+    out.mkdir(parents=True, exist_ok=True)
+    trig, grip, starts = (torch.tensor(result[k]) for k in ("trigger", "grip_kgf", "episode_start"))
+    with open(stem.with_suffix(".csv"), "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["decision", "time_s", "world", "trigger", "target_kgf", "grip_kgf", "episode_start"])
+        for t in range(trig.shape[0]):
+            for k in range(trig.shape[1]):
+                u = float(trig[t, k])
+                w.writerow(
+                    [
+                        t,
+                        f"{t / DECISION_HZ:.4f}",
+                        k,
+                        f"{u:.5f}",
+                        f"{F_MAX_KGF * u:.4f}",
+                        f"{float(grip[t, k]):.4f}",
+                        int(starts[t, k]),
+                    ]
+                )
+    summary = {
+        k: None if isinstance(v, float) and math.isnan(v) else v  # strict JSON: no NaN
+        for k, v in result.items()
+        if k not in ("trigger", "grip_kgf", "episode_start")
+    }
+    stem.with_suffix(".json").write_text(json.dumps(summary, indent=2) + "\n")
+    title = f"{name}: mean |error| {result['mean_abs_error_kgf']:.2f} kgf, r = {result['pearson_r']:.3f}"
+    png = tracking_figure(
+        trig, grip, starts, stem.with_suffix(".png"), dt=1.0 / DECISION_HZ, f_max=F_MAX_KGF, title=title
+    )
+    return [png, stem.with_suffix(".csv"), stem.with_suffix(".json")]
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m forcegrip_rl.recipes.play", description=__doc__.split("\n")[0])
+    parser.add_argument("--policy", required=True, help="checkpoint file, run directory, or exported .onnx")
+    parser.add_argument("--profile", default="ramp", help=f"{', '.join(PROFILES)}, or a file of trigger values (30 Hz)")
+    parser.add_argument("--seconds", type=float, default=10.0, help="length of a named profile [s]")
+    parser.add_argument("--worlds", type=int, default=4, help="worlds (hands) played side by side")
+    parser.add_argument("--object", dest="obj", default="random", choices=OBJECTS, help="object of every world")
+    parser.add_argument("--wrist-motion", action="store_true", help="random wrist motion (P3) instead of a still wrist")
+    parser.add_argument("--settle", type=float, default=1.0, help="seconds left out of the summary (hold, first grasp)")
+    parser.add_argument("--device", default="auto", help="auto, cpu, cuda or cuda:N")
+    parser.add_argument("--seed", type=int, default=7)
+    parser.add_argument("--out", help="output directory (default: next to the policy, play/)")
+    args = parser.parse_args(argv)
+    if args.seconds <= 0 or args.worlds < 1 or args.settle < 0:
+        parser.error("--seconds must be > 0, --worlds >= 1 and --settle >= 0")
+    try:
+        result = play(
+            args.policy,
+            args.profile,
+            seconds=args.seconds,
+            worlds=args.worlds,
+            obj=args.obj,
+            wrist_motion=args.wrist_motion,
+            settle=args.settle,
+            device=args.device,
+            seed=args.seed,
+        )
+    except (ConfigError, CheckpointError, ImportError, ValueError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    src = Path(result.get("checkpoint") or result["onnx"])
+    out = (
+        Path(args.out)
+        if args.out
+        else (src.parent.parent if src.parent.name in ("checkpoints", "export") else src.parent) / "play"
+    )
+    files = _write(result, out)
+    print(
+        f"mean |grip - target| = {result['mean_abs_error_kgf']:.2f} kgf, r = {result['pearson_r']:.3f} "
+        f"({result['episode_starts']} restarts); " + ", ".join(str(p) for p in files)
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
