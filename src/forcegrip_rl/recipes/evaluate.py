@@ -36,7 +36,7 @@ from forcegrip_rl.eval.metrics import PAPER_CAN_SQUEEZE_R, PAPER_TABLE2, can_squ
 from forcegrip_rl.eval.plots import can_squeeze_figure
 from forcegrip_rl.models import ForceGripAgent, make_agent
 from forcegrip_rl.recipes.config import ConfigError, RecipeConfig, apply_overrides, config_from_dict, resolve_device
-from forcegrip_rl.recipes.ppo import CheckpointError, load_checkpoint, make_env
+from forcegrip_rl.recipes.ppo import CheckpointError, load_checkpoint, make_env, run_dir_of
 
 __all__ = ["can_squeeze", "evaluate", "main", "markdown_table", "paper_label", "rollout"]
 
@@ -202,8 +202,7 @@ def can_squeeze(
 
 
 def _default_out_dir(checkpoint_path: str) -> Path:
-    path = Path(checkpoint_path)
-    return (path.parent.parent if path.parent.name == "checkpoints" else path.parent) / "eval"
+    return run_dir_of(checkpoint_path) / "eval"
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -20,7 +20,7 @@ import torch
 
 from forcegrip_rl.deploy import FRAMES, ONNX_OPSET, FlatPolicy, export_onnx
 from forcegrip_rl.recipes.evaluate import load_agent, paper_label
-from forcegrip_rl.recipes.ppo import CheckpointError, load_checkpoint
+from forcegrip_rl.recipes.ppo import CheckpointError, load_checkpoint, run_dir_of
 from forcegrip_rl.transforms.observations import FLAT_SIZE
 
 __all__ = ["check_onnx", "export_checkpoint", "main"]
@@ -38,8 +38,7 @@ def export_checkpoint(
     cfg, agent = load_agent(ckpt, torch.device("cpu"))
     ckpt_path = Path(ckpt["path"])
     if out is None:
-        run_dir = ckpt_path.parent.parent if ckpt_path.parent.name == "checkpoints" else ckpt_path.parent
-        out = run_dir / "export" / f"policy_epoch{ckpt['epoch']:06d}_{frame}.onnx"
+        out = run_dir_of(ckpt_path) / "export" / f"policy_epoch{ckpt['epoch']:06d}_{frame}.onnx"
     meta = {"checkpoint": str(ckpt_path), "epoch": ckpt["epoch"], "label": paper_label(cfg)}
     return export_onnx(FlatPolicy(agent, frame), out, meta, opset)
 

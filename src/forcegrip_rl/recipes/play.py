@@ -33,7 +33,7 @@ from forcegrip_rl.eval.metrics import pearson_r
 from forcegrip_rl.eval.plots import tracking_figure
 from forcegrip_rl.recipes.config import ConfigError, resolve_device
 from forcegrip_rl.recipes.evaluate import build_env, load_agent
-from forcegrip_rl.recipes.ppo import CheckpointError, load_checkpoint, make_env
+from forcegrip_rl.recipes.ppo import CheckpointError, load_checkpoint, make_env, run_dir_of
 from forcegrip_rl.transforms import TriggerSignal, WristMotion
 
 __all__ = ["PROFILES", "main", "play", "trigger_profile"]
@@ -248,12 +248,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ConfigError, CheckpointError, ImportError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    src = Path(result.get("checkpoint") or result["onnx"])
-    out = (
-        Path(args.out)
-        if args.out
-        else (src.parent.parent if src.parent.name in ("checkpoints", "export") else src.parent) / "play"
-    )
+    out = Path(args.out) if args.out else run_dir_of(result.get("checkpoint") or result["onnx"]) / "play"
     files = _write(result, out)
     print(
         f"mean |grip - target| = {result['mean_abs_error_kgf']:.2f} kgf, r = {result['pearson_r']:.3f} "

@@ -262,6 +262,13 @@ def find_checkpoint(path_or_run_dir: str | Path) -> Path:
     raise CheckpointError(f"checkpoint {path} does not exist")
 
 
+def run_dir_of(path: str | Path) -> Path:
+    """The run directory a checkpoint or exported policy belongs to (``<run>/checkpoints/*.pt`` and
+    ``<run>/export/*.onnx`` -> ``<run>``; a file elsewhere: its folder)."""
+    path = Path(path)
+    return path.parent.parent if path.parent.name in ("checkpoints", "export") else path.parent
+
+
 def load_checkpoint(path_or_run_dir: str | Path) -> dict[str, Any]:
     """Read (onto the CPU) and sanity-check a checkpoint; a trusted pickle: load only your own files."""
     path = find_checkpoint(path_or_run_dir)
