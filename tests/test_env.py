@@ -73,6 +73,19 @@ def test_unity_frame_negates_x():
     torch.testing.assert_close(flat[:, 1], td["obs", "hand"][:, 1])
 
 
+def test_unity_mask_is_the_x_of_every_wrist_frame_block_of_the_spec():
+    from forcegrip_rl.assets import load_hand_json
+    from forcegrip_rl.transforms import unity_x_mask
+
+    expected = torch.zeros(3023, dtype=torch.bool)
+    for block in load_hand_json()["observation_layout"]["blocks"]:
+        if block["frame"].startswith("wrist"):  # 3-vectors in the wrist frame
+            assert block["size"] % 3 == 0
+            expected[block["offset"] : block["offset"] + block["size"] : 3] = True
+    assert int(expected.sum()) == (66 + 51 + 3 + 69 + 69 + 57) // 3
+    assert torch.equal(unity_x_mask(), expected)
+
+
 def test_closest_point_of_wrist_to_placed_sphere():
     """Wrist sense point (origin) to a sphere of radius r at centre c: vec = c (1 - r/|c|)."""
     env = make_env(EnvConfig(sim={"object": SPHERE}), num_envs=2)
