@@ -5,6 +5,7 @@ import csv
 import json
 
 import numpy as np
+import onnx
 import onnxruntime as ort
 import pytest
 import torch
@@ -63,6 +64,7 @@ def test_export_cli_writes_onnx_that_reproduces_the_policy(smoke_run, tmp_path, 
     layout = json.loads(out.with_suffix(".onnx.json").read_text())
     assert layout["input"]["shape"] == ["batch", 3023] and layout["input"]["frame"] == "unity"
     assert len(layout["output"]["dofs"]) == 23 and layout["epoch"] == 2 and layout["onnx_opset"] == 15
+    assert [o.version for o in onnx.load(str(out)).opset_import if o.domain in ("", "ai.onnx")] == [15]
     assert sum(b["size"] for b in layout["observation_blocks"]) == 3023
     from forcegrip_rl.recipes.evaluate import load_agent
     from forcegrip_rl.recipes.ppo import load_checkpoint
@@ -75,9 +77,12 @@ def test_export_cli_writes_onnx_that_reproduces_the_policy(smoke_run, tmp_path, 
         np.testing.assert_allclose(got, policy(obs).numpy(), atol=1e-5)
 
 
-def test_export_cli_missing_checkpoint_is_a_clear_error(tmp_path, capsys):
+def test_export_cli_bad_input_is_a_clear_error(smoke_run, tmp_path, capsys):
     assert export_main(["--checkpoint", str(tmp_path / "nope")]) == 2
     assert "does not exist" in capsys.readouterr().err
+    out = tmp_path / "old.onnx"
+    assert export_main(["--checkpoint", str(smoke_run), "--out", str(out), "--opset", "11", "--no-check"]) == 2
+    assert "could not be converted to ONNX opset 11" in capsys.readouterr().err and not out.exists()
 
 
 def test_flat_policy_rejects_wrong_shapes_and_frames():
@@ -111,7 +116,9 @@ def test_play_drives_checkpoint_and_onnx_alike(smoke_run, tmp_path):
     common = ["--profile", "ramp", "--seconds", "1", "--worlds", "2", "--settle", "0.5", "--device", "cpu"]
     assert play_main(["--policy", str(smoke_run), *common, "--out", str(tmp_path / "ckpt")]) == 0
     assert play_main(["--policy", str(onnx_path), *common, "--out", str(tmp_path / "onnx")]) == 0
-    rows = {k: list(csv.DictReader((tmp_path / k / "play_ramp.csv").read_text().splitlines())) for k in ("ckpt", "onnx")}
+    rows = {
+        k: list(csv.DictReader((tmp_path / k / "play_ramp.csv").read_text().splitlines())) for k in ("ckpt", "onnx")
+    }
     assert len(rows["ckpt"]) == 30 * 2
     u = trigger_profile("ramp", 30)
     for r in rows["ckpt"]:  # the policy saw the profile's value at each decision
@@ -124,8 +131,29 @@ def test_play_drives_checkpoint_and_onnx_alike(smoke_run, tmp_path):
     assert (tmp_path / "onnx" / "play_ramp.png").stat().st_size > 10_000
 
 
-def test_play_bad_profile_is_a_clear_error(smoke_run, tmp_path, capsys):
+def test_play_bad_input_is_a_clear_error(smoke_run, tmp_path, capsys):
     f = tmp_path / "u.txt"
     f.write_text("0.5\nnan\n")
     assert play_main(["--policy", str(smoke_run), "--profile", str(f), "--device", "cpu"]) == 2
     assert "must be in [0, 1]" in capsys.readouterr().err
+    assert play_main(["--policy", str(smoke_run), "--device", "tpu9"]) == 2
+    assert "not a device" in capsys.readouterr().err
+    bad = tmp_path / "bad.onnx"
+    bad.write_text("not a model")
+    assert play_main(["--policy", str(bad), "--device", "cpu"]) == 2
+    assert "pass --frame" in capsys.readouterr().err
+    assert play_main(["--policy", str(bad), "--frame", "unity", "--device", "cpu"]) == 2
+    assert "cannot load ONNX policy" in capsys.readouterr().err
+
+
+def test_play_profile_file_names_the_outputs(smoke_run, tmp_path):
+    f = tmp_path / "recorded.v2"  # no csv suffix, a dot in the name
+    f.write_text("\n".join(["0.3"] * 20))
+    out = tmp_path / "out"
+    assert (
+        play_main(
+            ["--policy", str(smoke_run), "--profile", str(f), "--settle", "0.2", "--device", "cpu", "--out", str(out)]
+        )
+        == 0
+    )
+    assert sorted(p.name for p in out.iterdir()) == ["play_recorded.csv", "play_recorded.json", "play_recorded.png"]

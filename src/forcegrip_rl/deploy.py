@@ -106,7 +106,7 @@ def export_onnx(
     next to it (``<path>.json``). Needs the ``onnx`` and ``onnxscript`` packages
     (``pip install 'forcegrip-rl[export]'``)."""
     try:
-        import onnx  # noqa: F401
+        import onnx
         import onnxscript  # noqa: F401
     except ImportError as err:
         raise ImportError(f"ONNX export needs onnx and onnxscript: pip install 'forcegrip-rl[export]' ({err})") from err
@@ -125,6 +125,10 @@ def export_onnx(
         verbose=False,
     )
     program.save(str(path), external_data=False)
+    written = next(o.version for o in onnx.load(str(path)).opset_import if o.domain in ("", "ai.onnx"))
+    if written != opset:  # torch writes 18 and converts down; a failed conversion keeps 18
+        path.unlink()
+        raise ValueError(f"the policy could not be converted to ONNX opset {opset} (the exporter wrote {written})")
     layout = policy_layout(policy, {"onnx_opset": opset, **(meta or {})})
     path.with_suffix(path.suffix + ".json").write_text(json.dumps(layout, indent=1))
     return path

@@ -362,7 +362,10 @@ def resolve_device(name: str) -> torch.device:
     """``run.device`` as a torch device (``auto`` = cuda when available)."""
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    device = torch.device(name)
+    try:
+        device = torch.device(name)
+    except RuntimeError as err:
+        raise ConfigError(f"device {name!r} is not a device (auto, cpu, cuda or cuda:N): {err}") from None
     if device.type == "cuda" and not torch.cuda.is_available():
         raise ConfigError(f"run.device={name!r} but CUDA is not available")
     return device

@@ -19,6 +19,8 @@ from pathlib import Path
 import torch
 
 from forcegrip_rl.deploy import FRAMES, ONNX_OPSET, FlatPolicy, export_onnx
+from forcegrip_rl.envs.config import EnvConfig
+from forcegrip_rl.recipes.config import ConfigError
 from forcegrip_rl.recipes.evaluate import load_agent, paper_label
 from forcegrip_rl.recipes.ppo import CheckpointError, load_checkpoint, run_dir_of
 from forcegrip_rl.transforms.observations import FLAT_SIZE
@@ -39,7 +41,12 @@ def export_checkpoint(
     ckpt_path = Path(ckpt["path"])
     if out is None:
         out = run_dir_of(ckpt_path) / "export" / f"policy_epoch{ckpt['epoch']:06d}_{frame}.onnx"
-    meta = {"checkpoint": str(ckpt_path), "epoch": ckpt["epoch"], "label": paper_label(cfg)}
+    meta = {
+        "checkpoint": str(ckpt_path),
+        "epoch": ckpt["epoch"],
+        "label": paper_label(cfg),
+        "f_max_kgf": float(cfg.env.get("f_max", EnvConfig.f_max)),
+    }
     return export_onnx(FlatPolicy(agent, frame), out, meta, opset)
 
 
@@ -79,7 +86,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         diff = check_onnx(
             path, FlatPolicy(load_agent(load_checkpoint(args.checkpoint), torch.device("cpu"))[1], args.frame)
         )
-    except (CheckpointError, ImportError) as err:
+    except (CheckpointError, ConfigError, ImportError, OSError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     print(f"onnxruntime vs torch: max |action difference| = {diff:.2e} (tolerance {CHECK_TOLERANCE:g})")

@@ -29,18 +29,18 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from forcegrip_rl.deploy import FRAMES
 from forcegrip_rl.eval.metrics import pearson_r
 from forcegrip_rl.eval.plots import tracking_figure
 from forcegrip_rl.recipes.config import ConfigError, resolve_device
 from forcegrip_rl.recipes.evaluate import build_env, load_agent
 from forcegrip_rl.recipes.ppo import CheckpointError, load_checkpoint, make_env, run_dir_of
-from forcegrip_rl.transforms import TriggerSignal, WristMotion
+from forcegrip_rl.transforms import ForceReward, TriggerSignal, WristMotion
 
 __all__ = ["PROFILES", "main", "play", "trigger_profile"]
 
 PROFILES = ("ramp", "steps", "sine")
 DECISION_HZ = 30.0
-F_MAX_KGF = 10.0
 OBJECTS = ("random", "sphere", "box", "cylinder", "can")
 
 
@@ -78,17 +78,36 @@ def trigger_profile(profile: str, decisions: int) -> torch.Tensor:
     return u.float()
 
 
-def _onnx_policy(path: Path) -> tuple[Callable[[TensorDictBase], TensorDictBase], str]:
-    """An exported policy as a td -> td callable (reads "observation_flat", writes "action"), and its frame."""
+def _onnx_policy(path: Path, frame: str | None) -> tuple[Callable[[TensorDictBase], TensorDictBase], dict[str, Any]]:
+    """An exported policy as a td -> td callable (reads "observation_flat", writes "action"), and its
+    layout (``<path>.json`` from the export; without one, ``frame`` must say the observation frame)."""
     try:
         import onnxruntime as ort
     except ImportError as err:
         raise ImportError(
             f"playing an ONNX policy needs onnxruntime: pip install 'forcegrip-rl[export]' ({err})"
         ) from err
+    if not path.is_file():
+        raise CheckpointError(f"ONNX policy {path} does not exist")
     layout_path = path.with_suffix(path.suffix + ".json")
-    frame = json.loads(layout_path.read_text())["input"]["frame"] if layout_path.is_file() else "unity"
-    session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    if layout_path.is_file():
+        try:
+            layout = json.loads(layout_path.read_text())
+            layout["frame"] = layout["input"]["frame"]
+        except (ValueError, KeyError, TypeError) as err:
+            raise CheckpointError(f"{layout_path} is not an export layout file ({err!r})") from None
+        if frame is not None and frame != layout["frame"]:
+            raise ConfigError(f"--frame {frame} contradicts {layout_path} (frame {layout['frame']!r})")
+    elif frame is None:
+        raise ConfigError(f"{layout_path} is missing: pass --frame (unity or ovr) for this ONNX policy")
+    else:
+        layout = {"frame": frame}
+    if layout["frame"] not in FRAMES:
+        raise ConfigError(f"unknown observation frame {layout['frame']!r} (one of {FRAMES})")
+    try:
+        session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    except Exception as err:  # noqa: BLE001 (onnxruntime raises its own Exception subclasses)
+        raise CheckpointError(f"cannot load ONNX policy {path}: {err}") from None
     name = session.get_inputs()[0].name
 
     def policy(td: TensorDictBase) -> TensorDictBase:
@@ -97,7 +116,7 @@ def _onnx_policy(path: Path) -> tuple[Callable[[TensorDictBase], TensorDictBase]
         td.set("action", torch.from_numpy(action).to(obs.device))
         return td
 
-    return policy, frame
+    return policy, layout
 
 
 def _object_overrides(obj: str) -> dict[str, Any]:
@@ -122,9 +141,10 @@ def play(
     settle: float = 1.0,
     device: str = "auto",
     seed: int = 7,
+    frame: str | None = None,
 ) -> dict[str, Any]:
-    """Run the policy at ``policy_path`` (checkpoint file, run directory or ``.onnx``) against the
-    trigger profile; returns per-decision traces (trigger, target and grip [kgf], episode starts) and
+    """Run the policy at ``policy_path`` (checkpoint file, run directory or ``.onnx``; ``frame`` for
+    an ``.onnx`` without its layout file) against the trigger profile; returns per-decision traces (trigger, target and grip [kgf], episode starts) and
     the tracking summary."""
     policy_path = Path(policy_path)
     u = trigger_profile(profile, max(1, round(seconds * DECISION_HZ)))
@@ -133,17 +153,19 @@ def play(
     dev = resolve_device(device)
     torch.manual_seed(seed)
     if policy_path.suffix == ".onnx":
-        if not policy_path.is_file():
-            raise CheckpointError(f"ONNX policy {policy_path} does not exist")
-        policy, frame = _onnx_policy(policy_path)
-        env = make_env({**overrides, "flat_observation": True, "flat_frame": frame}, worlds, dev, seed)
-        source = {"onnx": str(policy_path)}
+        policy, layout = _onnx_policy(policy_path, frame)
+        env_cfg = {**overrides, "flat_observation": True, "flat_frame": layout["frame"]}
+        if "f_max_kgf" in layout:
+            env_cfg["f_max"] = layout["f_max_kgf"]
+        env = make_env(env_cfg, worlds, dev, seed)
+        source = {"onnx": str(policy_path), "epoch": layout.get("epoch")}
     else:
         ckpt = load_checkpoint(policy_path)
         cfg, agent = load_agent(ckpt, dev)
         env = build_env(cfg, ckpt, worlds, dev, seed, overrides)
         policy = agent.policy
         source = {"checkpoint": ckpt["path"], "epoch": ckpt["epoch"]}
+    f_max = next(t for t in env.transform if isinstance(t, ForceReward)).f_max  # [kgf] at u = 1
     trigger = next(t for t in env.transform if isinstance(t, TriggerSignal))
     next(t for t in env.transform if isinstance(t, WristMotion)).enabled = wrist_motion
     levels = u.to(env.device)
@@ -163,7 +185,7 @@ def play(
     trig = torch.stack(rows_u).cpu()  # (T, W)
     grip = torch.stack(rows_grip).cpu()
     starts = torch.stack(rows_start).cpu()
-    target = F_MAX_KGF * trig
+    target = f_max * trig
     keep = torch.arange(steps) >= round(settle * DECISION_HZ)
     err = (grip - target)[keep].abs()
     return {
@@ -174,6 +196,7 @@ def play(
         "decisions": steps,
         "worlds": worlds,
         "settle_s": settle,
+        "f_max_kgf": f_max,
         "mean_abs_error_kgf": float(err.mean()) if err.numel() else math.nan,
         "pearson_r": pearson_r(target[keep].flatten(), grip[keep].flatten()) if int(keep.sum()) >= 2 else math.nan,
         "episode_starts": int(starts[1:].sum()),
@@ -184,11 +207,13 @@ def play(
 
 
 def _write(result: dict[str, Any], out: Path) -> list[Path]:
-    name = Path(result["profile"]).stem if Path(result["profile"]).suffix else result["profile"]
-    stem = out / f"play_{name}"
+    profile = Path(result["profile"])
+    name = profile.stem if profile.is_file() else result["profile"]
+    png, table, js = (out / f"play_{name}.{ext}" for ext in ("png", "csv", "json"))
     out.mkdir(parents=True, exist_ok=True)
     trig, grip, starts = (torch.tensor(result[k]) for k in ("trigger", "grip_kgf", "episode_start"))
-    with open(stem.with_suffix(".csv"), "w", newline="") as f:
+    f_max = result["f_max_kgf"]
+    with open(table, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["decision", "time_s", "world", "trigger", "target_kgf", "grip_kgf", "episode_start"])
         for t in range(trig.shape[0]):
@@ -200,7 +225,7 @@ def _write(result: dict[str, Any], out: Path) -> list[Path]:
                         f"{t / DECISION_HZ:.4f}",
                         k,
                         f"{u:.5f}",
-                        f"{F_MAX_KGF * u:.4f}",
+                        f"{f_max * u:.4f}",
                         f"{float(grip[t, k]):.4f}",
                         int(starts[t, k]),
                     ]
@@ -210,12 +235,10 @@ def _write(result: dict[str, Any], out: Path) -> list[Path]:
         for k, v in result.items()
         if k not in ("trigger", "grip_kgf", "episode_start")
     }
-    stem.with_suffix(".json").write_text(json.dumps(summary, indent=2) + "\n")
+    js.write_text(json.dumps(summary, indent=2) + "\n")
     title = f"{name}: mean |error| {result['mean_abs_error_kgf']:.2f} kgf, r = {result['pearson_r']:.3f}"
-    png = tracking_figure(
-        trig, grip, starts, stem.with_suffix(".png"), dt=1.0 / DECISION_HZ, f_max=F_MAX_KGF, title=title
-    )
-    return [png, stem.with_suffix(".csv"), stem.with_suffix(".json")]
+    tracking_figure(trig, grip, starts, png, dt=1.0 / DECISION_HZ, f_max=f_max, title=title)
+    return [png, table, js]
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -229,6 +252,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--settle", type=float, default=1.0, help="seconds left out of the summary (hold, first grasp)")
     parser.add_argument("--device", default="auto", help="auto, cpu, cuda or cuda:N")
     parser.add_argument("--seed", type=int, default=7)
+    parser.add_argument("--frame", choices=FRAMES, help="observation frame of an .onnx without its .onnx.json")
     parser.add_argument("--out", help="output directory (default: next to the policy, play/)")
     args = parser.parse_args(argv)
     if args.seconds <= 0 or args.worlds < 1 or args.settle < 0:
@@ -244,12 +268,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             settle=args.settle,
             device=args.device,
             seed=args.seed,
+            frame=args.frame,
         )
-    except (ConfigError, CheckpointError, ImportError, ValueError) as err:
+        out = Path(args.out) if args.out else run_dir_of(result.get("checkpoint") or result["onnx"]) / "play"
+        files = _write(result, out)
+    except (ConfigError, CheckpointError, ImportError, OSError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    out = Path(args.out) if args.out else run_dir_of(result.get("checkpoint") or result["onnx"]) / "play"
-    files = _write(result, out)
     print(
         f"mean |grip - target| = {result['mean_abs_error_kgf']:.2f} kgf, r = {result['pearson_r']:.3f} "
         f"({result['episode_starts']} restarts); " + ", ".join(str(p) for p in files)
