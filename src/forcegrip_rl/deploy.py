@@ -10,8 +10,11 @@ deterministic action (tanh of the Gaussian mean, what evaluation runs). Its outp
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import json
+import logging
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -99,6 +102,23 @@ ONNX_OPSET = 15
 """Default ONNX opset: the newest one every Unity Sentis release imports (7-15; 2.6+ up to 25)."""
 
 
+@contextlib.contextmanager
+def _quiet_exporter():
+    """Silence the exporter's progress notes and warnings (opset down-conversion, torchvision ops,
+    deprecations); the written opset is checked afterwards instead."""
+    loggers = [logging.getLogger(name) for name in ("torch.onnx", "onnxscript", "onnx_ir")]
+    levels = [lg.level for lg in loggers]
+    try:
+        for lg in loggers:
+            lg.setLevel(logging.ERROR)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            yield
+    finally:
+        for lg, level in zip(loggers, levels):
+            lg.setLevel(level)
+
+
 def export_onnx(
     policy: FlatPolicy, path: str | Path, meta: dict[str, Any] | None = None, opset: int = ONNX_OPSET
 ) -> Path:
@@ -113,17 +133,18 @@ def export_onnx(
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     example = torch.zeros(2, FLAT_SIZE)
-    program = torch.onnx.export(
-        policy,
-        (example,),
-        input_names=[INPUT_NAME],
-        output_names=[OUTPUT_NAME],
-        dynamic_shapes=({0: torch.export.Dim("batch")},),
-        opset_version=opset,
-        dynamo=True,
-        external_data=False,
-        verbose=False,
-    )
+    with _quiet_exporter():
+        program = torch.onnx.export(
+            policy,
+            (example,),
+            input_names=[INPUT_NAME],
+            output_names=[OUTPUT_NAME],
+            dynamic_shapes=({0: torch.export.Dim("batch")},),
+            opset_version=opset,
+            dynamo=True,
+            external_data=False,
+            verbose=False,
+        )
     program.save(str(path), external_data=False)
     written = next(o.version for o in onnx.load(str(path)).opset_import if o.domain in ("", "ai.onnx"))
     if written != opset:  # torch writes 18 and converts down; a failed conversion keeps 18
