@@ -37,6 +37,11 @@ def test_cli_help():
         [sys.executable, "-m", "forcegrip_rl.recipes.evaluate", "--help"], capture_output=True, text=True
     )
     assert out.returncode == 0 and "--can-squeeze" in out.stdout
+    for module, option in (("export", "--opset"), ("play", "--profile")):
+        out = subprocess.run(
+            [sys.executable, "-m", f"forcegrip_rl.recipes.{module}", "--help"], capture_output=True, text=True
+        )
+        assert out.returncode == 0 and option in out.stdout, out.stderr
 
 
 def test_missing_and_corrupt_checkpoints_raise_clear_errors(tmp_path, capsys):
