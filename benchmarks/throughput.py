@@ -69,24 +69,20 @@ def bench_sim(n: int, decisions: int, device: str, warmup: int) -> dict:
 
 
 class SimInputRecorder:
-    """Wraps a simulator's ``reset`` and ``step`` to record their inputs while ``on`` (device copies;
-    the generator state before each reset, so a replay draws the same episodes)."""
+    """From construction on, wraps a simulator's ``reset`` and ``step`` to record their inputs
+    (device copies; the generator state before each reset, so a replay draws the same episodes)."""
 
     def __init__(self, sim):
-        self.sim, self.calls, self.on = sim, [], False
+        self.sim, self.calls = sim, []
         self._reset, self._step = sim.reset, sim.step
         sim.reset, sim.step = self.reset, self.step
 
     def reset(self, mask=None):
-        if self.on:
-            m = None if mask is None else mask.clone()
-            self.calls.append(("reset", m, self.sim.generator.get_state()))
+        self.calls.append(("reset", None if mask is None else mask.clone(), self.sim.generator.get_state()))
         self._reset(mask)
 
     def step(self, action):
-        if self.on:
-            traj = {k: v.clone() for k, v in self.sim.wrist_traj.items()}
-            self.calls.append(("step", action.clone(), traj))
+        self.calls.append(("step", action.clone(), {k: v.clone() for k, v in self.sim.wrist_traj.items()}))
         self._step(action)
 
 
@@ -97,7 +93,6 @@ def bench_env(n: int, decisions: int, device: str, warmup: int, recording: dict 
     mem0 = free_mem(device)
     t0 = time.perf_counter()
     env = make_env(EnvConfig(curriculum="C6", sim={"on_overflow": "warn"}), num_envs=n, device=device)
-    recorder = SimInputRecorder(env.base_env.sim) if recording is not None else None
     action = flexion_action(n, env.device)
     td = env.reset()
     for _ in range(warmup):
@@ -105,8 +100,7 @@ def bench_env(n: int, decisions: int, device: str, warmup: int, recording: dict 
         _, td = env.step_and_maybe_reset(td)
     sync(device)
     t_setup = time.perf_counter() - t0
-    if recorder is not None:
-        recorder.on = True
+    recorder = SimInputRecorder(env.base_env.sim) if recording is not None else None
     t0 = time.perf_counter()
     finished = torch.zeros((), device=env.device)
     for i in range(decisions):
@@ -118,7 +112,6 @@ def bench_env(n: int, decisions: int, device: str, warmup: int, recording: dict 
     sync(device)
     dt = time.perf_counter() - t0
     if recorder is not None:
-        recorder.on = False
         sim = env.base_env.sim
         recording.update(cfg=sim.cfg, calls=recorder.calls, final_dof_pos=sim.dof_pos.clone())
     return {
@@ -143,8 +136,9 @@ def bench_replay(n: int, decisions: int, device: str, warmup: int, recording: di
     mem0 = free_mem(device)
     t0 = time.perf_counter()
     sim = HandSimulator(cfg)
+    first_action = next(x for kind, x, _ in calls if kind == "step")
     for _ in range(warmup):
-        sim.step(calls[1][1] if calls[0][0] == "reset" else calls[0][1])
+        sim.step(first_action)
     sync(device)
     t_setup = time.perf_counter() - t0
     steps = 0
