@@ -23,7 +23,7 @@ from torch import nn
 
 from forcegrip_rl.assets import load_hand_json, load_hand_spec
 from forcegrip_rl.models import ForceGripAgent
-from forcegrip_rl.transforms.observations import FLAT_LAYOUT, FLAT_SIZE, OBJECT_PARTS, TASK_PARTS, unity_x_mask
+from forcegrip_rl.transforms.observations import FLAT_SIZE, FLAT_SLICES, OBJECT_PARTS, TASK_PARTS, unity_x_mask
 
 __all__ = ["FRAMES", "ONNX_OPSET", "FlatPolicy", "export_onnx", "policy_layout"]
 
@@ -45,21 +45,16 @@ class FlatPolicy(nn.Module):
         normalizer = agent.normalizer
         self.clip = float(normalizer.clip)
         self.stats = copy.deepcopy(normalizer.stats).cpu()
-        self.net = copy.deepcopy(agent.actor.module[0].module).cpu()  # PolicyNet: (loc, scale)
+        self.net = copy.deepcopy(agent.policy_net).cpu()
         self.gvs_shape = tuple(load_hand_spec().gvs_shape)
         self.register_buffer(
             "sign", torch.where(unity_x_mask(), -1.0, 1.0) if frame == "unity" else torch.ones(FLAT_SIZE)
         )
-        slices, offset = {}, 0
-        for key, size, _ in FLAT_LAYOUT:
-            slices[key] = (offset, size)
-            offset += size
-        self._slices = slices
         self.eval().requires_grad_(False)
 
-    def _part(self, x: torch.Tensor, key) -> torch.Tensor:
-        offset, size = self._slices[key]
-        return x[:, offset : offset + size]
+    @staticmethod
+    def _part(x: torch.Tensor, key) -> torch.Tensor:
+        return x[:, FLAT_SLICES[key]]
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         if obs.ndim != 2 or obs.shape[1] != FLAT_SIZE:

@@ -269,6 +269,11 @@ class ForceGripAgent(nn.Module):
     def actor(self) -> ProbabilisticActor:
         return self.policy[1]
 
+    @property
+    def policy_net(self) -> PolicyNet:
+        """The actor's network (normalized obs -> loc, scale)."""
+        return self.actor.module[0].module
+
     def value(self, td: TensorDictBase) -> TensorDictBase:
         """Normalize ``td``'s observation and write its ``"state_value"`` (no grad)."""
         with torch.no_grad():
@@ -283,7 +288,7 @@ def make_agent(cfg: ModelConfig | None = None, device: torch.device | str | None
 def parameter_counts(agent: ForceGripAgent) -> dict[str, int]:
     """Trainable parameters per component, e.g. ``{"actor/hand": ..., "critic/trunk": ..., "total": ...}``."""
     counts: dict[str, int] = {}
-    for role, module in (("actor", agent.actor.module[0].module), ("critic", agent.critic.module)):
+    for role, module in (("actor", agent.policy_net), ("critic", agent.critic.module)):
         parts = {name: getattr(module.encoder, name) for name in ("hand", "object", "gvs", "lvs", "task")}
         parts |= {"trunk": module.trunk, "head": module.head}
         if role == "actor":

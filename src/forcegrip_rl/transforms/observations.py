@@ -3,11 +3,13 @@ Unity policy's layout."""
 
 from __future__ import annotations
 
+import itertools
+
 import torch
 from torchrl.data import Composite, Unbounded
 from torchrl.envs import Transform
 
-__all__ = ["FLAT_LAYOUT", "FLAT_SIZE", "OBJECT_PARTS", "TASK_PARTS", "FlatObservation", "unity_x_mask"]
+__all__ = ["FLAT_LAYOUT", "FLAT_SIZE", "FLAT_SLICES", "OBJECT_PARTS", "TASK_PARTS", "FlatObservation", "unity_x_mask"]
 
 FLAT_LAYOUT = (
     (("obs", "hand"), 186, False),  # positions (3-vectors: 66), then joint-space blocks
@@ -21,7 +23,10 @@ FLAT_LAYOUT = (
     ("prev_action", 23, False),
 )
 """(key, size, is a list of 3-vectors) in the order of meta_hand.json's observation_layout."""
-FLAT_SIZE = sum(size for _, size, _ in FLAT_LAYOUT)  # 3023
+_BOUNDS = (0, *itertools.accumulate(size for _, size, _ in FLAT_LAYOUT))
+FLAT_SIZE = _BOUNDS[-1]  # 3023
+FLAT_SLICES = {key: slice(a, b) for (key, _, _), a, b in zip(FLAT_LAYOUT, _BOUNDS, _BOUNDS[1:])}
+"""Where each key's values lie in the flat observation."""
 HAND_VEC3_SPANS = ((0, 66), (89, 140))
 """Spans of ("obs", "hand") that are 3-vectors: joint/tip positions and link velocities."""
 OBJECT_PARTS = ("closest", "gravity", "normals")
@@ -34,14 +39,13 @@ def unity_x_mask(device=None) -> torch.Tensor:
     """(3023,) bool, True at the x component of every 3-vector of the flat observation: the values
     whose sign differs between our OVR wrist frame and the Unity policy's frame."""
     mask = torch.zeros(FLAT_SIZE, dtype=torch.bool)
-    offset = 0
-    for key, size, vec3 in FLAT_LAYOUT:
+    for key, _, vec3 in FLAT_LAYOUT:
+        part = mask[FLAT_SLICES[key]]  # a view
         if vec3:
-            mask[offset : offset + size : 3] = True
+            part[0::3] = True
         elif key == ("obs", "hand"):
             for lo, hi in HAND_VEC3_SPANS:
-                mask[offset + lo : offset + hi : 3] = True
-        offset += size
+                part[lo:hi:3] = True
     return mask.to(device)
 
 
