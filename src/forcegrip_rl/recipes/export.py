@@ -33,9 +33,9 @@ CHECK_TOLERANCE = 1e-4
 
 def export_checkpoint(
     checkpoint: str | Path, out: str | Path | None = None, frame: str = "unity", opset: int = ONNX_OPSET
-) -> Path:
+) -> tuple[Path, FlatPolicy]:
     """Export the policy of ``checkpoint`` (file or run directory) in ``frame``; returns the .onnx path
-    (default ``<run dir>/export/policy_epochNNNNNN_<frame>.onnx``)."""
+    (default ``<run dir>/export/policy_epochNNNNNN_<frame>.onnx``) and the exported ``FlatPolicy``."""
     ckpt = load_checkpoint(checkpoint)
     cfg, agent = load_agent(ckpt, torch.device("cpu"))
     ckpt_path = Path(ckpt["path"])
@@ -47,7 +47,8 @@ def export_checkpoint(
         "label": paper_label(cfg),
         "f_max_kgf": float(cfg.env.get("f_max", EnvConfig.f_max)),
     }
-    return export_onnx(FlatPolicy(agent, frame), out, meta, opset)
+    policy = FlatPolicy(agent, frame)
+    return export_onnx(policy, out, meta, opset), policy
 
 
 def check_onnx(path: str | Path, policy: FlatPolicy, batch: int = 64, seed: int = 0) -> float:
@@ -79,13 +80,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--no-check", action="store_true", help="skip the onnxruntime comparison with the torch policy")
     args = parser.parse_args(argv)
     try:
-        path = export_checkpoint(args.checkpoint, args.out, args.frame, args.opset)
+        path, policy = export_checkpoint(args.checkpoint, args.out, args.frame, args.opset)
         print(f"wrote {path} and {path.with_suffix(path.suffix + '.json')}")
         if args.no_check:
             return 0
-        diff = check_onnx(
-            path, FlatPolicy(load_agent(load_checkpoint(args.checkpoint), torch.device("cpu"))[1], args.frame)
-        )
+        diff = check_onnx(path, policy)
     except (CheckpointError, ConfigError, ImportError, OSError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

@@ -144,8 +144,8 @@ def play(
     frame: str | None = None,
 ) -> dict[str, Any]:
     """Run the policy at ``policy_path`` (checkpoint file, run directory or ``.onnx``; ``frame`` for
-    an ``.onnx`` without its layout file) against the trigger profile; returns per-decision traces (trigger, target and grip [kgf], episode starts) and
-    the tracking summary."""
+    an ``.onnx`` without its layout file) against the trigger profile; returns per-decision traces
+    (trigger, grip [kgf], episode starts) and the tracking summary."""
     policy_path = Path(policy_path)
     u = trigger_profile(profile, max(1, round(seconds * DECISION_HZ)))
     steps = len(u)
