@@ -319,3 +319,19 @@ def test_decision_loop_reads_nothing_back_but_the_action_check(monkeypatch):
         reads.clear()
     monkeypatch.undo()
     assert bool(out["next", "done"].any())  # the loop did reset worlds
+
+
+def test_rng_state_of_another_device_type_reseeds_deterministically(env):
+    """A CUDA run's checkpoint resumed on a CPU: its generator state (16 bytes) cannot be restored
+    into a CPU generator; the env seeds from it instead, the same way every time."""
+    exact = env.get_rng_state()
+    assert env.set_rng_state(exact) is True
+    assert torch.equal(env.generator.get_state(), exact)
+    foreign = torch.arange(16, dtype=torch.uint8)  # the size of a CUDA generator's state
+    draws = []
+    for _ in range(2):
+        assert env.set_rng_state(foreign) is False
+        draws.append(torch.rand(4, generator=env.generator))
+    assert torch.equal(draws[0], draws[1])
+    assert env.set_rng_state(torch.arange(16, dtype=torch.uint8).flip(0)) is False
+    assert not torch.equal(torch.rand(4, generator=env.generator), draws[0])

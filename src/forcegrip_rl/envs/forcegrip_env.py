@@ -22,6 +22,8 @@ Action: "action" (N, 23) in [-1, 1], the change of each DoF target as a fraction
 
 from __future__ import annotations
 
+import hashlib
+
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
@@ -160,5 +162,14 @@ class ForceGripEnv(EnvBase):
         """State of the env's random generator (simulator and every transform draw from it)."""
         return self.generator.get_state()
 
-    def set_rng_state(self, state: torch.Tensor) -> None:
-        self.generator.set_state(state)
+    def set_rng_state(self, state: torch.Tensor) -> bool:
+        """Restore ``state``; True when exact. A state saved by a generator of another device type (a
+        CUDA run resumed on a CPU, or the reverse) cannot be restored: the generator is then seeded from
+        a hash of the saved state (deterministic, not the same stream) and this returns False."""
+        state = state.cpu()
+        if state.numel() == self.generator.get_state().numel():
+            self.generator.set_state(state)
+            return True
+        digest = hashlib.sha256(state.numpy().tobytes()).digest()
+        self.generator.manual_seed(int.from_bytes(digest[:8], "little") & (2**63 - 1))
+        return False

@@ -399,7 +399,9 @@ def _load_state(point: ResumePoint, agent, optimizer, scheduler, curriculum, env
             group["lr"] = cfg.ppo.lr * factor(scheduler.last_epoch)
         group["eps"] = cfg.ppo.adam_eps
     rng = ckpt["rng"]
-    set_rng_state(rng[rank] if isinstance(rng, list) else rng, env)
+    if not set_rng_state(rng[rank] if isinstance(rng, list) else rng, env):
+        notice(f"{Path(ckpt['path']).name} was saved on another device type: the env's random stream "
+               "restarts from a seed derived from the saved one (the run goes on, not bit-exact)")
 
 
 def train(

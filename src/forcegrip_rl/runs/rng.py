@@ -36,10 +36,13 @@ def rng_state(env: Any) -> dict[str, Any]:
     return {**global_rng_state(), "env": env.get_rng_state() if hasattr(env, "get_rng_state") else None}
 
 
-def set_rng_state(state: dict[str, Any], env: Any) -> None:
+def set_rng_state(state: dict[str, Any], env: Any) -> bool:
+    """Restore the process-wide streams and the env's; False when the env's stream could not be
+    restored exactly (saved on another device type: ``env.set_rng_state`` re-seeds it)."""
     set_global_rng_state(state)
     if state["env"] is not None:
-        env.set_rng_state(state["env"])
+        return env.set_rng_state(state["env"]) is not False
+    return True
 
 
 @contextlib.contextmanager
