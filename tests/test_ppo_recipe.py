@@ -83,7 +83,7 @@ def test_smoke_recipe_trains_logs_and_checkpoints(tmp_path):
 
 
 def test_resume_equals_uninterrupted(tmp_path):
-    common = ["run.epochs=4", "run.checkpoint_every=2", "env.schedule=[2, 1]"]
+    common = ["run.epochs=4", "run.checkpoint_every=2", "run.reset_every=2", "env.schedule=[2, 1]"]
     full = train(smoke_config(tmp_path, "run.name=full", *common))
     cfg = smoke_config(tmp_path, "run.name=split", *common)
     first = train(cfg, stop_at=2)
@@ -94,6 +94,23 @@ def test_resume_equals_uninterrupted(tmp_path):
     for key, value in a["model"].items():
         assert torch.equal(value, b["model"][key]), key
     assert [r["reward"] for r in read_log(full["run_dir"])] == [r["reward"] for r in read_log(resumed["run_dir"])]
+
+
+def test_envs_reset_every_reset_every_epochs_not_at_every_checkpoint(tmp_path, monkeypatch):
+    from forcegrip_rl.envs.transformed_env import ForceGripTransformedEnv
+
+    full_resets = []
+    original = ForceGripTransformedEnv.reset
+
+    def counting_reset(self, tensordict=None, **kwargs):
+        if tensordict is None:
+            full_resets.append(1)
+        return original(self, tensordict, **kwargs)
+
+    monkeypatch.setattr(ForceGripTransformedEnv, "reset", counting_reset)
+    train(smoke_config(tmp_path, "run.name=rare", "run.epochs=4", "run.checkpoint_every=1", "run.reset_every=3"))
+    assert len(full_resets) == 2  # the process's first epoch and epoch 3, not the checkpoints 1, 2, 4
+    assert len(list((tmp_path / "rare" / "checkpoints").glob("epoch_*.pt"))) >= 1
 
 
 def test_refuses_to_overwrite_a_run(tmp_path):

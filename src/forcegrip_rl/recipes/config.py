@@ -164,8 +164,14 @@ class RunConfig:
     device: str = "auto"
     """Torch device: auto (cuda if available), cpu, cuda or cuda:N; env and networks share it."""
     checkpoint_every: int = 50
-    """Checkpoint period [epochs]; all envs are also reset at these epochs so that a periodic
-    checkpoint resumes bit-exactly without simulator state (see ``forcegrip_rl.recipes.ppo``)."""
+    """Checkpoint period [epochs]."""
+    reset_every: int = 500
+    """Period [epochs] of a reset of every env (besides the first epoch of a process). Checkpoints
+    hold no simulator state, so a checkpoint at a multiple of this resumes bit-exactly; any other
+    resumes from a fresh reset (a valid, not bit-identical continuation; see
+    ``forcegrip_rl.recipes.ppo``). Rare by default: a reset restarts every episode in flight, and
+    with resets every 50 epochs the first GPU C1 run's training ESR dipped by up to 15 points at each
+    (recovering over about 5 epochs)."""
     wandb: Literal["offline", "online", "disabled"] = "offline"
     """Weights & Biases mode; files live under ``<run dir>/wandb``."""
     wandb_project: str = "forcegrip"
@@ -181,7 +187,10 @@ class RunConfig:
     first stage is P1 alone); r goes to ``<run>/p1_gate.json``. 0 = off."""
 
     def __post_init__(self) -> None:
-        _check(self.epochs >= 0 and self.checkpoint_every >= 1, "run.epochs must be >= 0 and run.checkpoint_every >= 1")
+        _check(
+            self.epochs >= 0 and self.checkpoint_every >= 1 and self.reset_every >= 1,
+            "run.epochs must be >= 0, run.checkpoint_every and run.reset_every >= 1",
+        )
         _check(self.p1_gate_episodes >= 0, "run.p1_gate_episodes must be >= 0")
         _check(
             bool(self.name) and "/" not in self.name,

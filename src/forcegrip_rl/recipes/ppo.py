@@ -6,7 +6,7 @@
 One epoch, top to bottom (:func:`train`):
 
 1. ``env.curriculum.advance(epoch)`` (the env switches phases by its schedule);
-2. every ``run.checkpoint_every`` epochs (and on the first epoch of a process) reset all envs;
+2. every ``run.reset_every`` epochs (and on the first epoch of a process) reset all envs;
 3. :func:`collect`: ``ppo.rollout_steps`` decisions of all ``ppo.num_envs`` envs, storing the
    normalized observations the policy saw, its log-probabilities and the critic's values of both
    the observation and the next observation (pre-reset, so time-limit ends bootstrap);
@@ -26,11 +26,11 @@ continues in the directory it is given (a copy is a fork) after checking, before
 that the checkpoint and the config fit (network, curriculum, seed, world size). SIGINT and SIGTERM
 stop at the end of the current epoch with a checkpoint; a second one stops at once.
 
-Checkpoints hold no simulator state. Envs are therefore reset at every checkpoint epoch, in
-interrupted and uninterrupted runs alike, and resuming from a periodic checkpoint (epoch a multiple
-of ``run.checkpoint_every``) continues bit-exactly on CPU. A checkpoint at any other epoch (a
-graceful stop's, or the last one of a run cut with ``--stop-at``) resumes from a fresh reset of
-every env: parameters, optimizer, normalizer, curriculum and every RNG stream continue exactly, the
+Checkpoints hold no simulator state. Envs are therefore reset every ``run.reset_every`` epochs
+(rarely: a reset restarts every episode in flight), in interrupted and uninterrupted runs alike, and
+resuming from a checkpoint at such an epoch continues bit-exactly on CPU. A checkpoint at any other
+epoch (a periodic one between resets, a graceful stop's, or the last one of a run cut with
+``--stop-at`` or ``--max-minutes``) resumes from a fresh reset of every env: parameters, optimizer, normalizer, curriculum and every RNG stream continue exactly, the
 episodes in flight restart, so the continued run is a valid but not bit-identical continuation.
 Exactness needs ``env.get_rng_state()`` / ``env.set_rng_state(state)`` (or an env drawing only
 from torch's global RNG) and a reset that rebuilds every simulator state from that RNG.
@@ -511,9 +511,9 @@ def _train(
     if point is not None:
         _load_state(point, agent, optimizer, scheduler, curriculum, env, cfg, ddp.rank)
         agent_steps = point.checkpoint["agent_steps"]
-        if start % cfg.run.checkpoint_every:
+        if start % cfg.run.reset_every:
             notice(
-                f"resuming at epoch {start}, not a multiple of run.checkpoint_every={cfg.run.checkpoint_every}: "
+                f"resuming at epoch {start}, not a multiple of run.reset_every={cfg.run.reset_every}: "
                 "every env starts from a fresh reset, so the run is not bit-identical to an uninterrupted one"
             )
 
@@ -600,7 +600,7 @@ def _train(
                 break
             t0 = time.perf_counter()
             curriculum.advance(epoch)
-            if td is None or epoch % cfg.run.checkpoint_every == 0:
+            if td is None or epoch % cfg.run.reset_every == 0:
                 td = env.reset()
                 tracker.reset()
             batch, td = collect(env, agent, td, cfg.ppo.rollout_steps)
