@@ -4,6 +4,7 @@
 # the can squeeze on the latest checkpoint. Results land in $OUT (or ./gpu_out): log.csv, train.txt,
 # eval/, and the latest checkpoint in 15 MB pieces (epoch_XXXXXX.pt.part.NN) so that it comes back
 # through the device tool's 16 MiB-per-file limit.
+# At most 8 files come back from a call: pieces, log.csv, train.txt, p1_gate.json and the four eval files.
 #   bash benchmarks/gpu_c1.sh [TRAIN_SECONDS] [RUN_DIR]
 # Re-running with the same RUN_DIR resumes the run (exactly, from its last periodic checkpoint).
 # A later session continues from the pieces: copy them (and log.csv) into an ignored folder, e.g.
