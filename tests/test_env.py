@@ -12,7 +12,8 @@ from torchrl.envs.utils import check_env_specs
 from forcegrip_rl.assets import load_hand_json, load_hand_spec
 from forcegrip_rl.curriculum import Curriculum
 from forcegrip_rl.envs import EnvConfig, make_env
-from forcegrip_rl.transforms import FLAT_LAYOUT, TriggerSignal, WristMotion, force_reward, proximity_reward
+from forcegrip_rl.layout import FLAT_LAYOUT
+from forcegrip_rl.transforms import TriggerSignal, WristMotion, force_reward, proximity_reward
 
 SPHERE = {
     "types": ["sphere"],

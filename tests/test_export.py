@@ -39,7 +39,7 @@ from forcegrip_rl.recipes.play import trigger_profile
 from forcegrip_rl.recipes.ppo import train
 from forcegrip_rl.runs import load_checkpoint
 from forcegrip_rl.sim import HandSimulator, SimConfig
-from forcegrip_rl.transforms.observations import FLAT_SLICES
+from forcegrip_rl.layout import FLAT_SLICES
 
 TINY = ModelConfig(
     hand_widths=[32],

@@ -51,9 +51,13 @@ class Curriculum:
         trigger: the env's :class:`~forcegrip_rl.transforms.TriggerSignal`.
         wrist: the env's :class:`~forcegrip_rl.transforms.WristMotion`.
         schedule: durations [epochs] of the first two canonical phases (P1, phase 2).
+        wrist_motion: None: the phases switch the wrist motion; True / False: it stays on / off
+            whatever the phase (``EnvConfig.wrist_motion``: play and view).
     """
 
-    def __init__(self, name: str, trigger, wrist, schedule: tuple[int, int] = (1200, 400)):
+    def __init__(
+        self, name: str, trigger, wrist, schedule: tuple[int, int] = (1200, 400), wrist_motion: bool | None = None
+    ):
         if name not in CURRICULA:
             raise ValueError(f"unknown curriculum {name!r}; choose from {sorted(CURRICULA)}")
         if len(schedule) != 2 or any(int(s) < 0 for s in schedule):
@@ -62,6 +66,7 @@ class Curriculum:
         self.stages = CURRICULA[name]
         self.trigger, self.wrist = trigger, wrist
         self.schedule = tuple(int(s) for s in schedule)
+        self.wrist_motion = wrist_motion
         # start epoch of each stage: a stage spans as many canonical phases as it merges
         starts, phase_index = [], 0
         canonical_starts = (0, self.schedule[0], self.schedule[0] + self.schedule[1])
@@ -91,7 +96,7 @@ class Curriculum:
         self.stage_index = max(i for i, s in enumerate(self.stage_starts) if s <= self.epoch)
         f = self.factors
         self.trigger.varying = f["trigger_variation"]
-        self.wrist.enabled = f["wrist_motion"]
+        self.wrist.enabled = f["wrist_motion"] if self.wrist_motion is None else self.wrist_motion
         return self.stage
 
     def state_dict(self) -> dict:

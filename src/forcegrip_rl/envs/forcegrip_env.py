@@ -29,12 +29,11 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from forcegrip_rl.layout import ACTION_SIZE, HAND_SIZE, PART_SIZES
 from forcegrip_rl.sensors import ObjectGeometry
 from forcegrip_rl.sim import HandSimulator, SimConfig
 
 __all__ = ["ForceGripEnv"]
-
-HAND_DIM = 186
 
 
 class ForceGripEnv(EnvBase):
@@ -59,17 +58,17 @@ class ForceGripEnv(EnvBase):
         n = sim_cfg.num_worlds
         f = lambda *s: Unbounded(shape=(n, *s), dtype=torch.float32, device=self.device)
         self.observation_spec = Composite(
-            obs=Composite(hand=f(HAND_DIM), shape=(n,), device=self.device),
-            gravity=f(3),
-            contact_force=f(57),
+            obs=Composite(hand=f(HAND_SIZE), shape=(n,), device=self.device),
+            gravity=f(PART_SIZES["gravity"]),
+            contact_force=f(PART_SIZES["contact_force"]),
             grip_kgf=f(1),
-            prev_action=f(23),
+            prev_action=f(PART_SIZES["prev_action"]),
             object_drift=f(1),
             held=Categorical(2, shape=(n, 1), dtype=torch.bool, device=self.device),
             shape=(n,),
             device=self.device,
         )
-        self.action_spec = Bounded(-1.0, 1.0, shape=(n, 23), dtype=torch.float32, device=self.device)
+        self.action_spec = Bounded(-1.0, 1.0, shape=(n, ACTION_SIZE), dtype=torch.float32, device=self.device)
         self.reward_spec = f(1)
         bool_spec = lambda: Categorical(2, shape=(n, 1), dtype=torch.bool, device=self.device)
         self.done_spec = Composite(done=bool_spec(), terminated=bool_spec(), shape=(n,), device=self.device)

@@ -1,5 +1,6 @@
-"""`ForceGripTransformedEnv`: the base env + transform chain, with partial resets that never wait
-for the GPU.
+"""`ForceGripTransformedEnv`: the base env + transform chain, with its declared parts (config,
+curriculum, trigger, wrist motion, decision period, random state) and partial resets that never
+wait for the GPU.
 
 TorchRL's ``step_and_maybe_reset`` asks the host three questions per decision about device
 tensors: is any world done (``done.any()``), is any reset world still done after the reset, and
@@ -14,6 +15,7 @@ episode at almost every decision anyway.
 
 from __future__ import annotations
 
+import torch
 from tensordict import TensorDictBase
 from torchrl.envs import TransformedEnv
 
@@ -24,9 +26,53 @@ class ForceGripTransformedEnv(TransformedEnv):
     """A ``TransformedEnv`` over :class:`~forcegrip_rl.envs.ForceGripEnv` whose
     ``step_and_maybe_reset`` is free of host synchronization (see the module docstring).
 
+    Built by :func:`~forcegrip_rl.envs.make_env`, which hands it the parts its users address:
+    :attr:`config`, :attr:`curriculum`, :attr:`trigger`, :attr:`wrist` (plus :attr:`decision_dt`,
+    :meth:`get_rng_state` / :meth:`set_rng_state`).
+
     ``reset()`` without a ``"_reset"`` entry is TorchRL's own full reset. The base env guarantees
     ``done`` is False after a reset (tested), so TorchRL's after-reset check is skipped.
     """
+
+    def __init__(self, base_env, transform, *, config, curriculum, trigger, wrist):
+        super().__init__(base_env, transform)
+        # kept out of nn.Module's registry: trigger and wrist are already children of the transform
+        self.__dict__.update(_config=config, _curriculum=curriculum, _trigger=trigger, _wrist=wrist)
+
+    @property
+    def config(self):
+        """The :class:`~forcegrip_rl.envs.EnvConfig` this env was built from (its ``num_envs``
+        resolved to the batch size)."""
+        return self.__dict__["_config"]
+
+    @property
+    def curriculum(self):
+        """The :class:`~forcegrip_rl.curriculum.Curriculum`: ``advance(epoch)`` switches phases."""
+        return self.__dict__["_curriculum"]
+
+    @property
+    def trigger(self):
+        """The :class:`~forcegrip_rl.transforms.TriggerSignal` of the chain (its ``fixed_levels``
+        are what a live viewer's slider writes)."""
+        return self.__dict__["_trigger"]
+
+    @property
+    def wrist(self):
+        """The :class:`~forcegrip_rl.transforms.WristMotion` of the chain."""
+        return self.__dict__["_wrist"]
+
+    @property
+    def decision_dt(self) -> float:
+        """Seconds per decision (``substeps`` physics steps: 1/30 s by default)."""
+        return self.base_env.sim.cfg.decision_dt
+
+    def get_rng_state(self) -> torch.Tensor:
+        """State of the one generator the simulator and every transform draw from."""
+        return self.base_env.get_rng_state()
+
+    def set_rng_state(self, state: torch.Tensor) -> bool:
+        """Restore ``state``; True when exact (see :meth:`ForceGripEnv.set_rng_state`)."""
+        return self.base_env.set_rng_state(state)
 
     def maybe_reset(self, tensordict: TensorDictBase) -> TensorDictBase:
         tensordict.set("_reset", tensordict.get("done").clone())

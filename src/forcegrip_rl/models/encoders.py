@@ -119,19 +119,19 @@ class ObservationEncoder(nn.Module):
     """All subset encoders side by side: (hand, object, gvs, lvs, task) -> (..., out_features).
 
     Args:
-        hand_widths, object_widths, task_widths: MLP layer widths of the hand (186 in), object
-            (141 in) and task (86 in) encoders.
+        sizes: input sizes of the hand, object and task vectors (``forcegrip_rl.layout.group_sizes``
+            of the env's observation spec: 186, 141, 86).
+        hand_widths, object_widths, task_widths: MLP layer widths of the hand, object and task encoders.
         gvs_channels, gvs_features: conv channels and output width of :class:`GlobalVoxelEncoder`.
         lvs_grid_features, lvs_features: per-grid and output widths of :class:`LocalVoxelEncoder`.
         activation: key of :data:`ACTIVATIONS`.
         el_off: EL-off ablation: no hand/object/task encoders, their raw vectors are concatenated.
     """
 
-    HAND_DIM, OBJECT_DIM, TASK_DIM = 186, 141, 86
-
     def __init__(
         self,
         *,
+        sizes: dict[str, int],
         hand_widths: Sequence[int],
         object_widths: Sequence[int],
         task_widths: Sequence[int],
@@ -148,11 +148,11 @@ class ObservationEncoder(nn.Module):
         self.el_off = el_off
         if el_off:
             self.hand, self.object, self.task = nn.Identity(), nn.Identity(), nn.Identity()
-            low_dim = self.HAND_DIM + self.OBJECT_DIM + self.TASK_DIM
+            low_dim = sizes["hand"] + sizes["object"] + sizes["task"]
         else:
-            self.hand = VectorEncoder(self.HAND_DIM, hand_widths, act)
-            self.object = VectorEncoder(self.OBJECT_DIM, object_widths, act)
-            self.task = VectorEncoder(self.TASK_DIM, task_widths, act)
+            self.hand = VectorEncoder(sizes["hand"], hand_widths, act)
+            self.object = VectorEncoder(sizes["object"], object_widths, act)
+            self.task = VectorEncoder(sizes["task"], task_widths, act)
             low_dim = hand_widths[-1] + object_widths[-1] + task_widths[-1]
         self.gvs = GlobalVoxelEncoder(spec.gvs_shape, gvs_channels, gvs_features, act)
         self.lvs = LocalVoxelEncoder(spec.lvs_shapes, lvs_grid_features, lvs_features, act)

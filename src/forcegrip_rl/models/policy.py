@@ -24,6 +24,7 @@ from torch import nn
 from torchrl.data import Bounded, Composite
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 
+from forcegrip_rl.layout import ACTION_SIZE, GROUP_SIZES, NORMALIZED_GROUPS, OBS_KEYS
 from forcegrip_rl.models.encoders import ACTIVATIONS, ObservationEncoder
 
 __all__ = [
@@ -43,16 +44,9 @@ __all__ = [
     "parameter_counts",
 ]
 
-ACTION_DIM = 23
-OBS_KEYS = {
-    "hand": ("obs", "hand"),
-    "object": ("obs", "object"),
-    "gvs": ("obs", "gvs"),
-    "lvs": ("obs", "lvs"),
-    "task": ("obs", "task"),
-}
-"""Env observation keys: hand (186), object (141), gvs (9,5,10), lvs (2160), task (86); float32."""
-NORMALIZED_KEYS = {name: ("obs_norm", name) for name in ("hand", "object", "task")}
+ACTION_DIM = ACTION_SIZE
+"""Actions per decision (``forcegrip_rl.layout.ACTION_SIZE``)."""
+NORMALIZED_KEYS = {name: ("obs_norm", name) for name in NORMALIZED_GROUPS}
 """Keys the :class:`ObsNormalizer` writes (the voxel grids are already in [0, 1] and stay raw)."""
 NET_IN_KEYS = [
     NORMALIZED_KEYS["hand"],
@@ -204,9 +198,10 @@ class ValueNormalizer(nn.Module):
 class _Net(nn.Module):
     """Encoder + MLP trunk + linear head; ``forward(*NET_IN_KEYS) -> (..., out_features)``."""
 
-    def __init__(self, cfg: ModelConfig, out_features: int):
+    def __init__(self, cfg: ModelConfig, out_features: int, sizes: dict[str, int]):
         super().__init__()
         self.encoder = ObservationEncoder(
+            sizes=sizes,
             hand_widths=cfg.hand_widths,
             object_widths=cfg.object_widths,
             task_widths=cfg.task_widths,
@@ -234,8 +229,8 @@ class _Net(nn.Module):
 class PolicyNet(_Net):
     """Policy network: normalized obs -> (loc, scale) of the pre-tanh Gaussian over 23 actions."""
 
-    def __init__(self, cfg: ModelConfig):
-        super().__init__(cfg, ACTION_DIM)
+    def __init__(self, cfg: ModelConfig, sizes: dict[str, int] = GROUP_SIZES):
+        super().__init__(cfg, ACTION_DIM, sizes)
         nn.init.orthogonal_(self.head.weight, 0.01)  # near-zero initial mean action
         nn.init.zeros_(self.head.bias)
         self.scale = AddStateIndependentNormalScale(ACTION_DIM, scale_lb=cfg.min_std, init_value=cfg.init_log_std)
@@ -247,8 +242,8 @@ class PolicyNet(_Net):
 class ValueNet(_Net):
     """Value network: normalized obs -> (..., 1) state value (discounted return, reward units)."""
 
-    def __init__(self, cfg: ModelConfig):
-        super().__init__(cfg, 1)
+    def __init__(self, cfg: ModelConfig, sizes: dict[str, int] = GROUP_SIZES):
+        super().__init__(cfg, 1, sizes)
         nn.init.orthogonal_(self.head.weight, 1.0)
         nn.init.zeros_(self.head.bias)
 
@@ -271,12 +266,12 @@ class ForceGripAgent(nn.Module):
             units of ``value_normalizer`` when the trainer normalizes values).
     """
 
-    def __init__(self, cfg: ModelConfig):
+    def __init__(self, cfg: ModelConfig, sizes: dict[str, int] = GROUP_SIZES):
         super().__init__()
         self.cfg = cfg
-        normalizer = ObsNormalizer({"hand": 186, "object": 141, "task": 86}, clip=cfg.obs_clip)
+        normalizer = ObsNormalizer(dict(sizes), clip=cfg.obs_clip)
         actor = ProbabilisticActor(
-            TensorDictModule(PolicyNet(cfg), in_keys=NET_IN_KEYS, out_keys=["loc", "scale"]),
+            TensorDictModule(PolicyNet(cfg, sizes), in_keys=NET_IN_KEYS, out_keys=["loc", "scale"]),
             in_keys=["loc", "scale"],
             spec=Composite(action=Bounded(-1.0, 1.0, (ACTION_DIM,))),
             distribution_class=TanhNormal,
@@ -284,7 +279,7 @@ class ForceGripAgent(nn.Module):
             return_log_prob=True,
         )
         self.policy = TensorDictSequential(normalizer, actor)
-        self.critic = ValueOperator(ValueNet(cfg), in_keys=NET_IN_KEYS, out_keys=["state_value"])
+        self.critic = ValueOperator(ValueNet(cfg, sizes), in_keys=NET_IN_KEYS, out_keys=["state_value"])
         self.value_normalizer = ValueNormalizer()
         """Return statistics; with ``ppo.normalize_value`` the critic's ``"state_value"`` is in
         these normalized units (the trainer de-normalizes it for GAE)."""
@@ -308,9 +303,12 @@ class ForceGripAgent(nn.Module):
             return self.critic(self.normalizer(td))
 
 
-def make_agent(cfg: ModelConfig | None = None, device: torch.device | str | None = None) -> ForceGripAgent:
-    """Build a :class:`ForceGripAgent` (default sizes when ``cfg`` is None) on ``device``."""
-    return ForceGripAgent(cfg or ModelConfig()).to(device or "cpu")
+def make_agent(
+    cfg: ModelConfig | None = None, device: torch.device | str | None = None, sizes: dict[str, int] = GROUP_SIZES
+) -> ForceGripAgent:
+    """Build a :class:`ForceGripAgent` (default sizes when ``cfg`` is None) on ``device``, its inputs
+    sized by ``sizes`` (``forcegrip_rl.layout.group_sizes`` of the env's observation spec)."""
+    return ForceGripAgent(cfg or ModelConfig(), sizes).to(device or "cpu")
 
 
 def parameter_counts(agent: ForceGripAgent) -> dict[str, int]:

@@ -2,47 +2,49 @@
 
 A recipe file is TOML with one table per group; every key is optional and overrides the default::
 
-    [env]                      # forcegrip_rl.envs.EnvConfig fields, passed through
+    [env]                      # forcegrip_rl.envs.EnvConfig
     curriculum = "C1"
+    num_envs = 4096
+    [env.sim]                  # forcegrip_rl.sim.PhysicsConfig (its own groups: hand, object)
+    hold_time = 0.5
     [ppo]
     lr = 3e-4
     [run]
     name = "c1"
 
 Command-line overrides use dotted keys and TOML literals (bare words are strings):
-``--set ppo.lr=3e-4 --set env.curriculum=C3 --set model.trunk_widths=[512,256]``.
-Unknown groups or keys and ill-typed or out-of-range values (NaN anywhere, infinite PPO numbers)
-raise :class:`ConfigError`, naming the valid keys. The ``env`` group belongs to the environment
-package: when that package is importable it is checked against ``forcegrip_rl.envs.EnvConfig`` and
-every part of the env that needs no simulator is built from it (:func:`check_env_parts`: the
-``SimConfig`` with its hand and object, the transforms' settings, the curriculum), so a bad value
-fails when the config is read, ``--print-config`` included; otherwise it is passed through.
-:func:`resume_conflicts` names what a resumed run may not change.
+``--set ppo.lr=3e-4 --set env.curriculum=C3 --set env.sim.hand.drive_kd=0.2
+--set model.trunk_widths=[512,256]``; a table value (``env.sim={hold_time=1.0}``) sets the keys it
+names. Every group is read by the one loader of :mod:`forcegrip_rl.config_loader`: unknown groups or
+keys and ill-typed or out-of-range values (NaN anywhere, infinite PPO numbers) raise
+:class:`ConfigError` in one line, naming the valid keys; then every part of the env that needs no
+simulator is built (:func:`forcegrip_rl.envs.check_env_config`), so a bad value fails when the config
+is read, ``--print-config`` included. :func:`resume_conflicts` names what a resumed run may not change.
 
-``ppo.num_envs`` and ``ppo.rollout_steps`` default to 0, meaning "pick for the device":
-:func:`resolve_device_defaults` turns them into few envs and short rollouts on CPU and thousands
-of envs on CUDA.
+``env.num_envs``, ``ppo.rollout_steps`` and ``run.epochs`` default to 0, meaning "pick for the
+device": :func:`resolve_device_defaults` turns them into few envs and short rollouts on CPU and
+thousands of envs on CUDA. ``ppo.num_envs``, where that setting used to live, is still read (a
+deprecated alias of ``env.num_envs``; see docs/choices.md).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import importlib
 import json
 import math
-import types
-import typing
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import SimpleNamespace
 from typing import Any, Literal
 
 import tomllib
 import torch
 
+from forcegrip_rl.config_loader import ConfigError, from_dict, to_dict
 from forcegrip_rl.curriculum import first_moved_boundary
+from forcegrip_rl.envs import EnvConfig, check_env_config
 from forcegrip_rl.models import ModelConfig
+from forcegrip_rl.runs.output import notice
 
 __all__ = [
     "DEVICE_DEFAULTS",
@@ -51,21 +53,16 @@ __all__ = [
     "RecipeConfig",
     "RunConfig",
     "apply_overrides",
-    "check_env_parts",
+    "check_env",
     "config_from_dict",
     "config_to_dict",
     "dump_toml",
-    "env_config_class",
     "load_config",
+    "parse_overrides",
     "resolve_device",
     "resolve_device_defaults",
     "resume_conflicts",
-    "validate_env",
 ]
-
-
-class ConfigError(ValueError):
-    """A recipe file or override names an unknown key or carries a bad value."""
 
 
 @dataclass
@@ -73,14 +70,12 @@ class PPOConfig:
     """PPO batch geometry and optimisation (paper's supplement unpublished; defaults follow common
     PPO practice, ML-Agents where ForceGrip's Unity setup suggests it)."""
 
-    num_envs: int = 0
-    """Parallel environments; 0 = device default (see ``DEVICE_DEFAULTS``)."""
     rollout_steps: int = 0
     """Decisions per env per epoch (1 decision = 1/30 s); 0 = device default."""
     update_epochs: int = 5
     """Passes over each rollout batch."""
     num_minibatches: int = 4
-    """Minibatches per pass; minibatch size = num_envs * rollout_steps / num_minibatches."""
+    """Minibatches per pass; minibatch size = env.num_envs * rollout_steps / num_minibatches."""
     gamma: float = 0.99
     """Discount per decision (horizon ~100 decisions = 3.3 s, about one 90-decision episode)."""
     gae_lambda: float = 0.95
@@ -121,7 +116,7 @@ class PPOConfig:
     value loss cannot shrink the actor's step)."""
 
     def __post_init__(self) -> None:
-        _check(self.num_envs >= 0 and self.rollout_steps >= 0, "ppo.num_envs and ppo.rollout_steps must be >= 0")
+        _check(self.rollout_steps >= 0, "ppo.rollout_steps must be >= 0")
         _check(
             self.update_epochs >= 1 and self.num_minibatches >= 1,
             "ppo.update_epochs and ppo.num_minibatches must be >= 1",
@@ -195,20 +190,25 @@ class RunConfig:
 
 @dataclass
 class RecipeConfig:
-    """Everything ``train()`` needs. ``env`` holds ``forcegrip_rl.envs.EnvConfig`` keyword arguments."""
+    """Everything ``train()`` needs."""
 
-    env: dict[str, Any] = field(default_factory=dict)
+    env: EnvConfig = field(default_factory=EnvConfig)
+    """The environment: worlds, trigger, wrist, rewards, episode, curriculum, physics."""
     model: ModelConfig = field(default_factory=ModelConfig)
+    """Network sizes."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
+    """PPO batch geometry and optimisation."""
     run: RunConfig = field(default_factory=RunConfig)
+    """Length, seed, device, output, logging."""
 
 
-GROUPS: dict[str, type] = {"model": ModelConfig, "ppo": PPOConfig, "run": RunConfig}
+GROUPS = tuple(f.name for f in dataclasses.fields(RecipeConfig))
+"""The recipe's groups: env, model, ppo, run."""
 DEVICE_DEFAULTS: dict[str, dict[str, int]] = {
     "cpu": {"num_envs": 8, "rollout_steps": 32, "epochs": 30},
     "cuda": {"num_envs": 4096, "rollout_steps": 32, "epochs": 2400},
 }
-"""Values that ``ppo.num_envs``, ``ppo.rollout_steps`` and ``run.epochs`` = 0 resolve to, per device type."""
+"""Values that ``env.num_envs``, ``ppo.rollout_steps`` and ``run.epochs`` = 0 resolve to, per device type."""
 
 
 def _check(ok: bool, message: str) -> None:
@@ -216,166 +216,62 @@ def _check(ok: bool, message: str) -> None:
         raise ConfigError(message)
 
 
-def env_config_class() -> type | None:
-    """``forcegrip_rl.envs.EnvConfig`` if the env package is installed, else None."""
-    try:
-        module = importlib.import_module("forcegrip_rl.envs")
-    except ModuleNotFoundError as err:
-        if err.name == "forcegrip_rl.envs":
-            return None
-        raise
-    return getattr(module, "EnvConfig", None)
-
-
-# ---------------------------------------------------------------- typed values
-def _coerce(value: Any, tp: Any, key: str) -> Any:
-    """``value`` checked against (and, for lists -> tuples and ints -> floats, converted to) ``tp``."""
-    origin, args = typing.get_origin(tp), typing.get_args(tp)
-    if tp is Any:
-        return value
-    if origin is Literal:
-        if value not in args:
-            raise ConfigError(f"{key} must be one of {list(args)}, got {value!r}")
-        return value
-    if origin in (typing.Union, types.UnionType):
-        for option in args:
-            try:
-                return _coerce(value, option, key)
-            except ConfigError:
-                pass
-        raise ConfigError(f"{key} must be {tp}, got {value!r}")
-    if tp is type(None):
-        if value is not None:
-            raise ConfigError(f"{key} must be None, got {value!r}")
-        return None
-    if origin in (tuple, list):
-        if not isinstance(value, (list, tuple)):
-            raise ConfigError(f"{key} must be a list, got {value!r}")
-        if origin is tuple and len(args) == 2 and args[1] is Ellipsis:
-            items = [_coerce(v, args[0], f"{key}[{i}]") for i, v in enumerate(value)]
-        elif origin is tuple and args:
-            if len(value) != len(args):
-                raise ConfigError(f"{key} must have {len(args)} items, got {value!r}")
-            items = [_coerce(v, t, f"{key}[{i}]") for i, (v, t) in enumerate(zip(value, args, strict=True))]
-        else:
-            items = [_coerce(v, args[0] if args else Any, f"{key}[{i}]") for i, v in enumerate(value)]
-        return origin(items)
-    if origin is dict or tp is dict:
-        if not isinstance(value, Mapping):
-            raise ConfigError(f"{key} must be a table, got {value!r}")
-        return dict(value)
-    if tp is bool:
-        if not isinstance(value, bool):
-            raise ConfigError(f"{key} must be true or false, got {value!r}")
-        return value
-    if tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{key} must be an integer, got {value!r}")
-        return value
-    if tp is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or math.isnan(value):
-            raise ConfigError(f"{key} must be a number, got {value!r}")
-        return float(value)
-    if tp is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"{key} must be a string, got {value!r}")
-        return value
-    return value  # a type this loader does not know (env-owned): the dataclass checks it
-
-
-def _build(cls: type, values: Mapping[str, Any], group: str) -> Any:
-    """``cls(**values)`` with unknown keys, types and ``__post_init__`` errors as ConfigError."""
-    hints = typing.get_type_hints(cls)
-    valid = [f.name for f in dataclasses.fields(cls)]
-    unknown = sorted(set(values) - set(valid))
-    if unknown:
-        raise ConfigError(
-            f"unknown key(s) {', '.join(f'{group}.{k}' for k in unknown)}; valid {group} keys: {', '.join(valid)}"
-        )
-    kwargs = {k: _coerce(v, hints[k], f"{group}.{k}") for k, v in values.items()}
-    try:
-        return cls(**kwargs)
-    except ConfigError:
-        raise
-    except (TypeError, ValueError) as err:
-        raise ConfigError(f"bad {group} value: {err}") from err
-
-
-def validate_env(env: Mapping[str, Any]) -> dict[str, Any]:
-    """Check the env group against ``EnvConfig`` and build the parts of the env that need no
-    simulator (:func:`check_env_parts`), when the env package is installed; returns the coerced kwargs."""
-    cls = env_config_class()
-    if cls is None:
-        return dict(env)
-    built = _build(cls, env, "env")
-    check_env_parts(built)
-    return {k: getattr(built, k) for k in env}
-
-
-SIM_RESERVED = ("num_worlds", "device", "seed")
-"""``SimConfig`` fields the recipe sets itself (``ppo.num_envs``, ``run.device``, ``run.seed``)."""
-
-
-def check_env_parts(env: Any) -> None:
-    """Build, from an ``EnvConfig``, what ``make_env`` builds before any simulator exists, so that
-    every bad value fails here (``--print-config`` included) and not minutes later: the
-    ``SimConfig`` with its ``HandConfig`` and ``ObjectConfig`` (keys, types and their own checks),
-    the trigger, wrist, force-reward and flat-observation transforms and the curriculum (with
-    stand-ins for the transforms it switches)."""
-    from forcegrip_rl.curriculum import Curriculum
-    from forcegrip_rl.sim import HandConfig, ObjectConfig, SimConfig
-    from forcegrip_rl.transforms import FlatObservation, ForceReward, TriggerSignal, WristMotion
-
-    sim = dict(env.sim)
-    reserved = [k for k in SIM_RESERVED if k in sim]
-    _check(not reserved, f"env.sim must not set {', '.join(reserved)} (ppo.num_envs, run.device, run.seed set them)")
-    for name, cls in (("hand", HandConfig), ("object", ObjectConfig)):
-        part = sim.get(name, {})
-        _check(isinstance(part, Mapping), f"env.sim.{name} must be a table of {cls.__name__} keys, got {part!r}")
-        sim[name] = _build(cls, part, f"env.sim.{name}")
-    sim_cfg = _build(SimConfig, sim, "env.sim")
-    try:
-        TriggerSignal(
-            sim_cfg.decision_dt,
-            freq_range=env.trigger_freq_range,
-            amp_range=env.trigger_amp_range,
-            offset_range=env.trigger_offset_range,
-            noise_std=env.trigger_noise_std,
-            noise_clip=env.trigger_noise_clip,
-        )
-        WristMotion(max_lin_acc=env.wrist_max_lin_acc, max_ang_acc_deg=env.wrist_max_ang_acc_deg)
-        ForceReward(env.f_max, env.force_reward_coef)
-        FlatObservation(env.flat_frame)
-        Curriculum(env.curriculum, SimpleNamespace(), SimpleNamespace(), env.schedule)
-    except (TypeError, ValueError) as err:
-        raise ConfigError(f"bad env value: {err}") from err
-
-
 # ---------------------------------------------------------------- dict <-> config
-def config_from_dict(d: Mapping[str, Any]) -> RecipeConfig:
-    """A :class:`RecipeConfig` from ``{"env": {...}, "model": {...}, "ppo": {...}, "run": {...}}``."""
-    unknown = sorted(set(d) - {"env", *GROUPS})
+def _migrate(d: Mapping[str, Any], notify: bool) -> dict[str, Any]:
+    """``d`` with the deprecated ``ppo.num_envs`` moved to ``env.num_envs`` (a saved config of an
+    older checkpoint, an old recipe file or override); ``notify``: say so."""
+    ppo = d.get("ppo")
+    if not isinstance(ppo, Mapping) or "num_envs" not in ppo:
+        return dict(d)
+    env = d.get("env", {})
+    env = dict(env) if isinstance(env, Mapping) else env
+    legacy, ppo = ppo["num_envs"], {k: v for k, v in ppo.items() if k != "num_envs"}
+    if isinstance(env, dict):
+        current = env.get("num_envs", 0)
+        if current not in (0, legacy) and legacy != 0:
+            raise ConfigError(f"ppo.num_envs = {legacy!r} and env.num_envs = {current!r}: set env.num_envs only")
+        if legacy != 0:
+            env["num_envs"] = legacy
+    if notify:
+        notice("ppo.num_envs is deprecated: read as env.num_envs")
+    return {**d, "env": env, "ppo": ppo}
+
+
+def config_from_dict(
+    d: Mapping[str, Any], base: RecipeConfig | None = None, *, notify_deprecated: bool = True
+) -> RecipeConfig:
+    """A :class:`RecipeConfig` from ``{"env": {...}, "model": {...}, "ppo": {...}, "run": {...}}``
+    (on top of ``base`` when given: only the keys named change), its env checked by building every
+    part that needs no simulator. A checkpoint's saved config is read with ``notify_deprecated=False``
+    (its ``ppo.num_envs`` becomes ``env.num_envs`` silently)."""
+    unknown = sorted(set(d) - set(GROUPS))
     if unknown:
-        raise ConfigError(f"unknown group(s) {', '.join(unknown)}; valid groups: env, {', '.join(GROUPS)}")
+        raise ConfigError(f"unknown group(s) {', '.join(unknown)}; valid groups: {', '.join(GROUPS)}")
     for group, values in d.items():
         if not isinstance(values, Mapping):
             raise ConfigError(f"[{group}] must be a table of keys, got {values!r}")
-    groups = {g: _build(cls, d.get(g, {}), g) for g, cls in GROUPS.items()}
-    return RecipeConfig(env=validate_env(d.get("env", {})), **groups)
+    d = _migrate(d, notify_deprecated)
+    base = base or RecipeConfig()
+    groups = {g: from_dict(type(getattr(base, g)), d.get(g, {}), g, getattr(base, g)) for g in GROUPS}
+    check_env(groups["env"])
+    return RecipeConfig(**groups)
 
 
-def _plain(v: Any) -> Any:
-    """Nested mappings as dicts, tuples as lists."""
-    if isinstance(v, Mapping):
-        return {k: _plain(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_plain(x) for x in v]
-    return v
+def check_env(env: EnvConfig) -> EnvConfig:
+    """``env`` after building every part of the env that needs no simulator
+    (:func:`forcegrip_rl.envs.check_env_config`); their errors as one-line ConfigErrors."""
+    try:
+        check_env_config(env)
+    except ConfigError:
+        raise
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"bad env value: {' '.join(str(err).split())}") from err
+    return env
 
 
 def config_to_dict(cfg: RecipeConfig) -> dict[str, Any]:
     """Plain nested dict (tuples as lists) that :func:`config_from_dict` turns back into ``cfg``."""
-    return _plain(dataclasses.asdict(cfg))
+    return to_dict(cfg)
 
 
 def _toml_value(v: Any) -> str:
@@ -387,18 +283,26 @@ def _toml_value(v: Any) -> str:
         return json.dumps(v)
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    if isinstance(v, dict):  # an inline table, e.g. env.sim = {hold_time = 1.0}
-        return "{" + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + "}"
     raise ConfigError(f"cannot write {v!r} to TOML")
+
+
+def _toml_tables(name: str, values: Mapping[str, Any]) -> list[str]:
+    """``[name]`` with its plain keys (None values left out: TOML has no null, and they are the
+    defaults), then its sub-tables ``[name.key]``."""
+    lines = [f"[{name}]"]
+    lines += [f"{k} = {_toml_value(v)}" for k, v in values.items() if v is not None and not isinstance(v, Mapping)]
+    lines.append("")
+    for k, v in values.items():
+        if isinstance(v, Mapping):
+            lines += _toml_tables(f"{name}.{k}", v)
+    return lines
 
 
 def dump_toml(cfg: RecipeConfig) -> str:
     """``cfg`` as a complete recipe file (``load_config`` of it gives ``cfg`` back)."""
     lines = []
     for group, values in config_to_dict(cfg).items():
-        lines.append(f"[{group}]")
-        lines += [f"{k} = {_toml_value(v)}" for k, v in values.items()]
-        lines.append("")
+        lines += _toml_tables(group, values)
     return "\n".join(lines)
 
 
@@ -411,17 +315,28 @@ def _parse_literal(text: str) -> Any:
 
 
 def apply_overrides(cfg: RecipeConfig, overrides: Sequence[str]) -> RecipeConfig:
-    """``cfg`` with ``group.key=value`` overrides applied (values are TOML literals)."""
-    d = config_to_dict(cfg)
+    """``cfg`` with ``group.key[.subkey...]=value`` overrides applied (values are TOML literals)."""
+    return config_from_dict(parse_overrides(overrides), cfg)
+
+
+def parse_overrides(overrides: Sequence[str]) -> dict[str, Any]:
+    """``group.key[.subkey...]=value`` overrides as the nested table they set (``{"env": {"sim":
+    {"hold_time": 1.0}}}``), for :func:`config_from_dict` or a group's own ``from_dict``."""
+    table: dict[str, Any] = {}
     for item in overrides:
         key, sep, text = item.partition("=")
-        group, dot, name = key.strip().partition(".")
-        if not sep or not dot or not name:
+        path = key.strip().split(".")
+        if not sep or len(path) < 2 or not all(path):
             raise ConfigError(f"override {item!r} must look like group.key=value, e.g. ppo.lr=3e-4")
-        if group not in d:
-            raise ConfigError(f"unknown group {group!r} in override {item!r}; valid groups: {', '.join(d)}")
-        d[group][name] = _parse_literal(text.strip())
-    return config_from_dict(d)
+        if path[0] not in GROUPS:
+            raise ConfigError(f"unknown group {path[0]!r} in override {item!r}; valid groups: {', '.join(GROUPS)}")
+        node = table
+        for part in path[:-1]:
+            node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                raise ConfigError(f"override {item!r} sets a key inside {part!r}, which an earlier override set whole")
+        node[path[-1]] = _parse_literal(text.strip())
+    return table
 
 
 def load_config(path: str | Path | None = None, overrides: Sequence[str] = ()) -> RecipeConfig:
@@ -456,15 +371,12 @@ def resume_conflicts(saved: RecipeConfig, cfg: RecipeConfig, epoch: int | None =
     moves a stage boundary lying before the resume ``epoch`` (a phase still to come, or the one under
     way, may be lengthened or shortened; None: any change). Everything else may change
     (``run.epochs``, ``ppo.lr``, ``env.sim``, ...) and takes effect from the resume epoch."""
-    env_cls = env_config_class()
-    defaults = {f.name: f.default for f in dataclasses.fields(env_cls)} if env_cls else {}
     a, b = config_to_dict(saved), config_to_dict(cfg)
     pairs = {f"model.{k}": (v, b["model"][k]) for k, v in a["model"].items()}
-    for k in RESUME_FIXED_ENV:
-        pairs[f"env.{k}"] = tuple(_plain(c["env"].get(k, defaults.get(k))) for c in (a, b))
+    pairs |= {f"env.{k}": (a["env"][k], b["env"][k]) for k in RESUME_FIXED_ENV}
     pairs["run.seed"] = (a["run"]["seed"], b["run"]["seed"])
     conflicts = [f"{k} ({old!r} -> {new!r})" for k, (old, new) in pairs.items() if old != new]
-    old, new = (_plain(c["env"].get("schedule", defaults.get("schedule"))) for c in (a, b))
+    old, new = a["env"]["schedule"], b["env"]["schedule"]
     moved = first_moved_boundary(old, new)
     if moved is not None and (epoch is None or moved < epoch):
         conflicts.append(f"env.schedule ({old!r} -> {new!r}: moves a stage boundary before epoch {epoch})")
@@ -486,18 +398,15 @@ def resolve_device(name: str) -> torch.device:
 
 
 def resolve_device_defaults(cfg: RecipeConfig, device: torch.device) -> RecipeConfig:
-    """``cfg`` with ``ppo.num_envs``/``ppo.rollout_steps``/``run.epochs`` = 0 replaced by ``DEVICE_DEFAULTS``."""
+    """``cfg`` with ``env.num_envs``/``ppo.rollout_steps``/``run.epochs`` = 0 replaced by ``DEVICE_DEFAULTS``."""
     defaults = DEVICE_DEFAULTS["cuda" if device.type == "cuda" else "cpu"]
-    ppo = dataclasses.replace(
-        cfg.ppo,
-        num_envs=cfg.ppo.num_envs or defaults["num_envs"],
-        rollout_steps=cfg.ppo.rollout_steps or defaults["rollout_steps"],
-    )
+    env = dataclasses.replace(cfg.env, num_envs=cfg.env.num_envs or defaults["num_envs"])
+    ppo = dataclasses.replace(cfg.ppo, rollout_steps=cfg.ppo.rollout_steps or defaults["rollout_steps"])
     run = dataclasses.replace(cfg.run, epochs=cfg.run.epochs or defaults["epochs"])
-    batch = ppo.num_envs * ppo.rollout_steps
+    batch = env.num_envs * ppo.rollout_steps
     if batch % ppo.num_minibatches:
         raise ConfigError(
-            f"ppo.num_envs * ppo.rollout_steps = {batch} is not divisible by "
+            f"env.num_envs * ppo.rollout_steps = {batch} is not divisible by "
             f"ppo.num_minibatches = {ppo.num_minibatches}"
         )
-    return dataclasses.replace(cfg, ppo=ppo, run=run)
+    return dataclasses.replace(cfg, env=env, ppo=ppo, run=run)

@@ -28,22 +28,16 @@ from typing import Any
 
 import torch
 from tensordict import TensorDictBase
-from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from tqdm import tqdm
 
+from forcegrip_rl.envs import EnvConfig, ForceGripTransformedEnv
 from forcegrip_rl.eval.metrics import PAPER_CAN_SQUEEZE_R, PAPER_TABLE2, can_squeeze_points, pearson_r, table2_metrics
 from forcegrip_rl.eval.plots import can_squeeze_figure
-from forcegrip_rl.models import ForceGripAgent, make_agent
+from forcegrip_rl.models import ForceGripAgent
 from forcegrip_rl.recipes.cli import add_verbose, int_at_least
-from forcegrip_rl.recipes.config import (
-    ConfigError,
-    RecipeConfig,
-    apply_overrides,
-    config_from_dict,
-    resolve_device,
-    validate_env,
-)
+from forcegrip_rl.recipes.config import ConfigError, parse_overrides, resolve_device
+from forcegrip_rl.recipes.trained import checkpoint_env, env_config, load_agent, paper_label
 from forcegrip_rl.runs import (
     RunError,
     atomic_write,
@@ -53,64 +47,16 @@ from forcegrip_rl.runs import (
     run_dir_of,
     write_json,
 )
-from forcegrip_rl.transforms import ForceReward
 from forcegrip_rl.viz.replay import VIDEO_FORMATS, ReplayRecorder
 
-__all__ = ["can_squeeze", "evaluate", "main", "markdown_table", "paper_label", "rollout"]
+__all__ = ["can_squeeze", "evaluate", "main", "markdown_table", "rollout"]
 
-EPISODE_DECISIONS = 90
-"""Time limit of one episode [decisions] (3 s at 30 Hz) unless ``env.episode_length`` says otherwise."""
 KEEP_KEYS = [("next", k) for k in ("reward", "done", "terminated", "truncated", "stats")]
-
-
-def paper_label(cfg: RecipeConfig) -> str:
-    """The Table 2 column a config reproduces: EL-off, PR-off, or its curriculum (C1..C6)."""
-    if cfg.model.el_off:
-        return "EL-off"
-    if cfg.env.get("proximity_reward", True) is False:
-        return "PR-off"
-    return str(cfg.env.get("curriculum", "C1"))
-
-
-def _episode_length(cfg: RecipeConfig, overrides: Mapping[str, Any] | None) -> int:
-    return int({**cfg.env, **(overrides or {})}.get("episode_length", EPISODE_DECISIONS))
-
-
-def load_agent(ckpt: Mapping[str, Any], device: torch.device) -> tuple[RecipeConfig, ForceGripAgent]:
-    """The checkpoint's config and its agent (eval mode) on ``device``."""
-    cfg = config_from_dict(ckpt["config"])
-    agent = make_agent(cfg.model, device)
-    agent.load_state_dict(ckpt["model"])
-    return cfg, agent.eval()
-
-
-def build_env(
-    cfg: RecipeConfig,
-    ckpt: Mapping[str, Any],
-    num_envs: int,
-    device: torch.device,
-    seed: int,
-    overrides: Mapping[str, Any],
-) -> EnvBase:
-    """The training env with ``overrides`` (the merged settings checked first), in the curriculum
-    phase of the last trained epoch."""
-    env = make_env(validate_env({**cfg.env, **overrides}), num_envs, device, seed)
-    env.curriculum.load_state_dict(ckpt["curriculum"])
-    env.curriculum.advance(max(ckpt["epoch"] - 1, 0))
-    return env
-
-
-def make_env(env_kwargs: Mapping[str, Any], num_envs: int, device: torch.device, seed: int) -> EnvBase:
-    """``forcegrip_rl.envs.make_env(EnvConfig(**env_kwargs), ...)`` (imported here, lazily)."""
-    from forcegrip_rl.envs import EnvConfig
-    from forcegrip_rl.envs import make_env as make_forcegrip_env
-
-    return make_forcegrip_env(EnvConfig(**env_kwargs), num_envs, device, seed)
 
 
 @torch.no_grad()
 def rollout(
-    env: EnvBase,
+    env: ForceGripTransformedEnv,
     agent: ForceGripAgent,
     episodes_per_env: int,
     episode_length: int,
@@ -151,15 +97,20 @@ def rollout(
 
 
 def _recorder(
-    env: EnvBase, episode_length: int, video: Path | None, keyframes: int, world: int = 0
+    env: ForceGripTransformedEnv, video: Path | None, keyframes: int, world: int = 0
 ) -> ReplayRecorder | None:
     """A recorder of env ``world`` to ``video`` and ``keyframes`` PNGs beside it (None if neither is wanted)."""
     if video is None and not keyframes:
         return None
-    f_max = next(t for t in env.transform if isinstance(t, ForceReward)).f_max
     stem = video.with_suffix("") if video is not None else None
     return ReplayRecorder(
-        env.base_env.sim, episode_length, f_max, video=video, keyframes=keyframes, keyframe_stem=stem, world=world
+        env.base_env.sim,
+        env.config.episode_length,
+        env.config.f_max,
+        video=video,
+        keyframes=keyframes,
+        keyframe_stem=stem,
+        world=world,
     )
 
 
@@ -178,7 +129,7 @@ def evaluate(
 ) -> dict[str, Any]:
     """Table 2 metrics (ESR in [0, 1], PR, FR) of a checkpoint over exactly ``episodes`` episodes.
 
-    ``num_envs`` defaults to ``min(episodes, ppo.num_envs of the training run)``. ``video``
+    ``num_envs`` defaults to ``min(episodes, env.num_envs of the training run)``. ``video``
     (``.gif`` / ``.mp4``) and ``keyframes`` (PNGs ``<video stem>_frameNNNN.png``) render env 0's
     first episode.
     """
@@ -188,15 +139,14 @@ def evaluate(
     dev = resolve_device(device)
     cfg, agent = load_agent(ckpt, dev)
     torch.manual_seed(seed)
-    n = num_envs or min(episodes, cfg.ppo.num_envs)
+    n = num_envs or min(episodes, cfg.env.num_envs)
     per_env = math.ceil(episodes / n)
     # The first (episodes mod n) envs contribute per_env episodes, the others one fewer: exactly K.
     quota = torch.full((n, 1), per_env, device=dev)
     quota[episodes - (per_env - 1) * n :] = per_env - 1
-    env = build_env(cfg, ckpt, n, dev, seed, env_overrides or {})
-    length = _episode_length(cfg, env_overrides)
-    recorder = _recorder(env, length, video, keyframes)
-    data = rollout(env, agent, per_env, length, deterministic, progress, recorder)["next"]
+    env = checkpoint_env(cfg, ckpt, n, dev, seed, env_overrides or {})
+    recorder = _recorder(env, video, keyframes)
+    data = rollout(env, agent, per_env, env.config.episode_length, deterministic, progress, recorder)["next"]
     rendered = recorder.close() if recorder is not None else []
     env.close()
     metrics = table2_metrics(
@@ -254,14 +204,14 @@ def can_squeeze(
     cfg, agent = load_agent(ckpt, dev)
     torch.manual_seed(seed)
     overrides = {"object_shape": "can", "trigger_levels": [float(u) for u in levels], **(env_overrides or {})}
-    length = _episode_length(cfg, overrides)
+    length = env_config(cfg.env, overrides).episode_length
     if episodes < 1 or not 0 <= settle_steps < length:
         raise ConfigError(
             f"episodes must be >= 1 and settle_steps in [0, {length}) (the episode length), "
             f"got {episodes} and {settle_steps}"
         )
-    env = build_env(cfg, ckpt, len(levels), dev, seed, overrides)
-    recorder = _recorder(env, length, video, keyframes, world=len(levels) - 1)
+    env = checkpoint_env(cfg, ckpt, len(levels), dev, seed, overrides)
+    recorder = _recorder(env, video, keyframes, world=len(levels) - 1)
     data = rollout(env, agent, episodes, length, deterministic, progress, recorder)["next"]
     rendered = recorder.close() if recorder is not None else []
     env.close()
@@ -337,7 +287,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if any(not o.startswith("env.") for o in args.overrides):
             raise ConfigError("evaluation overrides must be env.KEY=VALUE")
-        env_overrides = apply_overrides(RecipeConfig(), args.overrides).env
+        env_overrides = parse_overrides(args.overrides).get("env", {})
+        env_config(EnvConfig(), env_overrides)  # a bad key or value fails before any work
         out = _out_dir(args)
         quiet_warp(args.verbose)
         mode = "can_squeeze" if args.can_squeeze else "table2"

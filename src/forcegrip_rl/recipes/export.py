@@ -35,13 +35,12 @@ from forcegrip_rl.deploy import (
     export_onnx,
     unity_config_path,
 )
-from forcegrip_rl.envs.config import EnvConfig
-from forcegrip_rl.envs.factory import make_sim_config
+from forcegrip_rl.envs import make_sim_config
 from forcegrip_rl.recipes.cli import int_at_least
 from forcegrip_rl.recipes.config import ConfigError
-from forcegrip_rl.recipes.evaluate import load_agent, paper_label
+from forcegrip_rl.recipes.trained import load_agent, paper_label
 from forcegrip_rl.runs import RunError, load_checkpoint, run_dir_of
-from forcegrip_rl.transforms.observations import FLAT_SIZE
+from forcegrip_rl.layout import FLAT_SIZE
 
 __all__ = ["check_onnx", "export_checkpoint", "main", "reference_outputs"]
 
@@ -75,16 +74,15 @@ def export_checkpoint(
     if out is None:
         name = "mlagents" if fmt == "mlagents" else frame
         out = run_dir_of(ckpt_path) / "export" / f"policy_epoch{ckpt['epoch']:06d}_{name}.onnx"
-    env_cfg = EnvConfig.from_dict(cfg.env)
     meta = {
         "checkpoint": str(ckpt_path),
         "epoch": ckpt["epoch"],
         "label": paper_label(cfg),
-        "f_max_kgf": float(env_cfg.f_max),
+        "f_max_kgf": float(cfg.env.f_max),
     }
     policy = FlatPolicy(agent, frame)
     if fmt == "mlagents":
-        contract = DemoContract.from_configs(env_cfg, make_sim_config(env_cfg, 1, "cpu", 0))
+        contract = DemoContract.from_configs(cfg.env, make_sim_config(cfg.env, 1, "cpu", 0))
         ml = MLAgentsPolicy(policy, contract)
         return export_mlagents(ml, out, meta), ml
     opset = ONNX_OPSET if opset is None else opset

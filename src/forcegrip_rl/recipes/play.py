@@ -36,19 +36,18 @@ import torch
 from tqdm import tqdm
 
 from forcegrip_rl.deploy import FRAMES
+from forcegrip_rl.envs import DECISION_HZ
 from forcegrip_rl.eval.metrics import pearson_r
 from forcegrip_rl.eval.plots import tracking_figure
 from forcegrip_rl.recipes.cli import add_verbose, float_at_least, int_at_least
 from forcegrip_rl.recipes.config import ConfigError, resolve_device
 from forcegrip_rl.recipes.sources import OBJECTS, SCRIPTED, PolicySource, load_source, object_overrides
 from forcegrip_rl.runs import RunError, atomic_write, find_checkpoint, notice, quiet_warp, run_dir_of, write_json
-from forcegrip_rl.transforms import ForceReward, TriggerSignal, WristMotion
 from forcegrip_rl.viz.replay import VIDEO_FORMATS, ReplayConfig, ReplayRecorder
 
 __all__ = ["PROFILES", "main", "play", "profile_name", "trigger_profile"]
 
 PROFILES = ("ramp", "steps", "sine")
-DECISION_HZ = 30.0
 
 
 def trigger_profile(profile: str, decisions: int) -> torch.Tensor:
@@ -129,16 +128,17 @@ def play(
     (and the video) covers the decisions played."""
     u = trigger_profile(profile, max(1, round(seconds * DECISION_HZ)))
     steps = len(u)
-    overrides = {"episode_length": steps + 1, **object_overrides(obj)}
+    overrides = {
+        "episode_length": steps + 1,
+        "trigger_track": u.tolist(),  # the profile, one value per decision, for every world
+        "wrist_motion": wrist_motion,
+        **object_overrides(obj),
+    }
     dev = resolve_device(device)
     torch.manual_seed(seed)
     source = policy if isinstance(policy, PolicySource) else load_source(policy, dev, frame)
     env = source.make_env(overrides, worlds, dev, seed)
-    f_max = next(t for t in env.transform if isinstance(t, ForceReward)).f_max  # [kgf] at u = 1
-    trigger = next(t for t in env.transform if isinstance(t, TriggerSignal))
-    next(t for t in env.transform if isinstance(t, WristMotion)).enabled = wrist_motion
-    levels = u.to(env.device)
-    trigger.fixed_levels = levels[0].expand(worlds)
+    f_max = env.config.f_max  # [kgf] at u = 1
     td = env.reset()
     source.reset(torch.ones(worlds, dtype=torch.bool, device=env.device))
     recorder = None
@@ -150,8 +150,7 @@ def play(
     started = torch.ones(worlds, dtype=torch.bool, device=env.device)
     bar = tqdm(total=steps, desc="decisions", unit="", disable=not progress, leave=False)
     try:
-        for i in range(steps):
-            trigger.fixed_levels = levels[min(i + 1, steps - 1)].expand(worlds)
+        for _ in range(steps):
             out, td = env.step_and_maybe_reset(source(td))
             rows_u.append(out["next", "stats", "trigger"].reshape(worlds))
             rows_grip.append(out["next", "stats", "grip_kgf"].reshape(worlds))

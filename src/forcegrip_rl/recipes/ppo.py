@@ -7,7 +7,7 @@ One epoch, top to bottom (:func:`train`):
 
 1. ``env.curriculum.advance(epoch)`` (the env switches phases by its schedule);
 2. every ``run.checkpoint_every`` epochs (and on the first epoch of a process) reset all envs;
-3. :func:`collect`: ``ppo.rollout_steps`` decisions of all ``ppo.num_envs`` envs, storing the
+3. :func:`collect`: ``ppo.rollout_steps`` decisions of all ``env.num_envs`` envs, storing the
    normalized observations the policy saw, its log-probabilities and the critic's values of both
    the observation and the next observation (pre-reset, so time-limit ends bootstrap);
 4. fold the rollout's raw observations into the running normalizer;
@@ -32,8 +32,8 @@ of ``run.checkpoint_every``) continues bit-exactly on CPU. A checkpoint at any o
 graceful stop's, or the last one of a run cut with ``--stop-at``) resumes from a fresh reset of
 every env: parameters, optimizer, normalizer, curriculum and every RNG stream continue exactly, the
 episodes in flight restart, so the continued run is a valid but not bit-identical continuation.
-Exactness needs ``env.get_rng_state()`` / ``env.set_rng_state(state)`` (or an env drawing only
-from torch's global RNG) and a reset that rebuilds every simulator state from that RNG.
+Exactness rests on ``env.get_rng_state()`` / ``env.set_rng_state(state)`` (the one generator the
+simulator and every transform draw from) and a reset that rebuilds every simulator state from it.
 """
 
 from __future__ import annotations
@@ -54,13 +54,14 @@ from typing import Any
 import numpy as np
 import torch
 from tensordict import TensorDictBase
-from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 from tqdm import tqdm
 
+from forcegrip_rl.envs import ForceGripTransformedEnv, make_env
 from forcegrip_rl.eval.metrics import episode_success_ratio
+from forcegrip_rl.layout import group_sizes
 from forcegrip_rl.models import ForceGripAgent, format_parameter_counts, make_agent, parameter_counts
 from forcegrip_rl.recipes import distributed
 from forcegrip_rl.recipes.cli import add_verbose, float_at_least, int_at_least
@@ -106,7 +107,6 @@ __all__ = [
     "collect",
     "gradient_step",
     "main",
-    "make_env",
     "make_loss",
     "normalize_values",
     "train",
@@ -119,23 +119,18 @@ ROLLOUT_KEYS = (
     "action",
     "action_log_prob",
     "state_value",
-    *(("next", k) for k in ("reward", "done", "terminated", "truncated", "stats", "state_value")),
+    *(
+        ("next", k)
+        for k in ("reward", "done", "terminated", "truncated", "stats", "state_value", "episode_reward", "step_count")
+    ),
 )
 """What :func:`collect` stores per decision: policy inputs and outputs, values, and the
-transition's outcome (the next observation is dropped once its value is computed)."""
+transition's outcome, with the episode's return and length so far (the env's ``RewardSum`` and
+``StepCounter``; the next observation is dropped once its value is computed)."""
 
 CPU_COST_NOTE_FACTOR = 10
 """A CPU run asking for more than this many times the agent steps of the CPU default run
 (``DEVICE_DEFAULTS["cpu"]``) says so before it starts."""
-
-
-# ------------------------------------------------------------------------------------ env
-def make_env(env_kwargs: dict[str, Any], num_envs: int, device: torch.device, seed: int) -> EnvBase:
-    """``forcegrip_rl.envs.make_env(EnvConfig(**env_kwargs), ...)`` (imported here, lazily)."""
-    from forcegrip_rl.envs import EnvConfig
-    from forcegrip_rl.envs import make_env as make_forcegrip_env
-
-    return make_forcegrip_env(EnvConfig(**env_kwargs), num_envs, device, seed)
 
 
 # ------------------------------------------------------------------------------------ losses
@@ -173,7 +168,7 @@ def make_lr_scheduler(
 # ------------------------------------------------------------------------------------ rollout
 @torch.no_grad()
 def collect(
-    env: EnvBase, agent: ForceGripAgent, td: TensorDictBase, steps: int
+    env: ForceGripTransformedEnv, agent: ForceGripAgent, td: TensorDictBase, steps: int
 ) -> tuple[TensorDictBase, TensorDictBase]:
     """Run ``steps`` decisions from ``td`` (auto-resetting finished envs).
 
@@ -193,31 +188,6 @@ def collect(
                 batch[:, t] = frame
             td = carry
     return batch, td
-
-
-class EpisodeTracker:
-    """Per-env running return and length, carried across epochs (logging only)."""
-
-    def __init__(self, num_envs: int, device: torch.device):
-        self.ret = torch.zeros(num_envs, device=device)
-        self.len = torch.zeros(num_envs, device=device)
-
-    def reset(self) -> None:
-        self.ret.zero_()
-        self.len.zero_()
-
-    def update(self, reward: torch.Tensor, done: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Consume (N, T) rewards and done flags; returns returns and lengths of finished episodes."""
-        returns, lengths = [], []
-        for t in range(reward.shape[1]):
-            self.ret += reward[:, t]
-            self.len += 1
-            d = done[:, t]
-            returns.append(self.ret[d].clone())
-            lengths.append(self.len[d].clone())
-            self.ret[d] = 0.0
-            self.len[d] = 0.0
-        return torch.cat(returns), torch.cat(lengths)
 
 
 # ------------------------------------------------------------------------------------ update
@@ -339,11 +309,13 @@ def p1_gate(run_dir: Path, checkpoint: Path, episodes: int, device: torch.device
 
 
 # ------------------------------------------------------------------------------------ logging
-def epoch_stats(batch: TensorDictBase, tracker: EpisodeTracker) -> dict[str, float]:
-    """Per-decision means of reward and env stats, ESR and finished-episode return/length."""
+def epoch_stats(batch: TensorDictBase) -> dict[str, float]:
+    """Per-decision means of reward and env stats, ESR and the return/length of the episodes that
+    finished in the rollout (the env's ``RewardSum`` / ``StepCounter`` at their last decision)."""
     nxt = batch["next"]
     done, term = nxt["done"].squeeze(-1), nxt["terminated"].squeeze(-1)
-    returns, lengths = tracker.update(nxt["reward"].squeeze(-1), done)
+    returns = nxt["episode_reward"].squeeze(-1)[done]
+    lengths = nxt["step_count"].squeeze(-1)[done].float()
     stats = {"reward": nxt["reward"].mean().item()}
     stats |= {k: v.mean().item() for k, v in nxt["stats"].items()}
     stats["grip_error_kgf"] = (nxt["stats", "grip_kgf"] - nxt["stats", "target_kgf"]).abs().mean().item()
@@ -360,7 +332,7 @@ def _resume_check(point: ResumePoint, cfg: RecipeConfig, world_size: int) -> Rec
     settings a run keeps (network, curriculum, seed) and the world size."""
     run_dir = point.run_dir
     cfg = dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, root=str(run_dir.parent), name=run_dir.name))
-    conflicts = resume_conflicts(config_from_dict(point.checkpoint["config"]), cfg, point.epoch)
+    conflicts = resume_conflicts(config_from_dict(point.checkpoint["config"], notify_deprecated=False), cfg, point.epoch)
     if conflicts:
         raise ConfigError(
             f"cannot resume {run_dir} with changed {', '.join(conflicts)}: a run keeps its network, "
@@ -467,10 +439,10 @@ def _cpu_cost_note(cfg: RecipeConfig, epochs: int) -> None:
     """Say what a CPU run costs before it starts, when it is far larger than the CPU default."""
     default = DEVICE_DEFAULTS["cpu"]
     default_steps = default["epochs"] * default["num_envs"] * default["rollout_steps"]
-    total = epochs * cfg.ppo.num_envs * cfg.ppo.rollout_steps
+    total = epochs * cfg.env.num_envs * cfg.ppo.rollout_steps
     if total > CPU_COST_NOTE_FACTOR * default_steps:
         notice(
-            f"{epochs} epochs x {cfg.ppo.num_envs} envs x {cfg.ppo.rollout_steps} decisions on the CPU = "
+            f"{epochs} epochs x {cfg.env.num_envs} envs x {cfg.ppo.rollout_steps} decisions on the CPU = "
             f"{total:,} agent steps, {total / default_steps:.0f}x the CPU default run: hours to days here "
             "(the progress bar estimates it after the first epochs; --set run.epochs=N trains less)"
         )
@@ -496,13 +468,11 @@ def _train(
     if ddp.is_main and device.type == "cpu":
         _cpu_cost_note(cfg, end - start)
     try:
-        env = make_env(cfg.env, cfg.ppo.num_envs, device, seed)
+        env = make_env(cfg.env, cfg.env.num_envs, device, seed)
     except (TypeError, ValueError) as err:
         raise ConfigError(f"cannot build the env from this config: {err}") from err
-    if not hasattr(env, "get_rng_state"):
-        notice("env has no get_rng_state(): resume is exact only if the env draws from torch's global RNG")
     curriculum = env.curriculum
-    agent = make_agent(cfg.model, device)
+    agent = make_agent(cfg.model, device, group_sizes(env.observation_spec))
     ddp.broadcast_parameters(agent)  # every rank starts from rank 0's weights
     loss_module, gae = make_loss(agent, cfg.ppo)
     optimizer = torch.optim.Adam(loss_module.parameters(), lr=cfg.ppo.lr, eps=cfg.ppo.adam_eps)
@@ -551,10 +521,9 @@ def _train(
                 verbose=verbose,
             )
 
-    tracker = EpisodeTracker(cfg.ppo.num_envs, device)
     if cfg.run.progress and ddp.is_main:
         tqdm.write(
-            f"{run.path}: {cfg.ppo.num_envs} envs x {cfg.ppo.rollout_steps} decisions on {device}\n"
+            f"{run.path}: {cfg.env.num_envs} envs x {cfg.ppo.rollout_steps} decisions on {device}\n"
             + format_parameter_counts(parameter_counts(agent))
         )
     saved = {"epoch": start, "path": Path(point.checkpoint["path"]) if point is not None else None}
@@ -602,7 +571,6 @@ def _train(
             curriculum.advance(epoch)
             if td is None or epoch % cfg.run.checkpoint_every == 0:
                 td = env.reset()
-                tracker.reset()
             batch, td = collect(env, agent, td, cfg.ppo.rollout_steps)
             t_collect = time.perf_counter() - t0
             agent.normalizer.update(batch, reduce=ddp.sum if ddp.enabled else None)  # global statistics
@@ -620,7 +588,7 @@ def _train(
             longest_epoch = max(longest_epoch, elapsed)
 
             row = {"epoch": epoch + 1, "agent_steps": agent_steps, "phase": curriculum.phase}
-            row |= epoch_stats(batch, tracker)
+            row |= epoch_stats(batch)
             row |= losses
             global_steps = batch.numel() * ddp.world_size
             row |= {
@@ -737,7 +705,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 )
             point = resume_point(args.resume)
             run_dir = point.run_dir
-            cfg = apply_overrides(config_from_dict(point.checkpoint["config"]), overrides)
+            cfg = apply_overrides(config_from_dict(point.checkpoint["config"], notify_deprecated=False), overrides)
         else:
             cfg = load_config(args.recipe, overrides)
             run_dir = Path(cfg.run.root) / cfg.run.name

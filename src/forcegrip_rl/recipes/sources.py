@@ -24,15 +24,15 @@ from typing import Any
 
 import torch
 from tensordict import TensorDictBase
-from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from forcegrip_rl.control import GripController, GripControllerConfig
 from forcegrip_rl.deploy import FRAMES, DemoContract
+from forcegrip_rl.envs import ForceGripTransformedEnv
 from forcegrip_rl.recipes.config import ConfigError
-from forcegrip_rl.recipes.evaluate import build_env, load_agent, make_env
+from forcegrip_rl.envs import EnvConfig, make_env
+from forcegrip_rl.recipes.trained import checkpoint_env, env_config, load_agent
 from forcegrip_rl.runs import CheckpointError, load_checkpoint
-from forcegrip_rl.transforms import ForceReward
 
 __all__ = [
     "OBJECTS",
@@ -42,7 +42,6 @@ __all__ = [
     "PolicySource",
     "ScriptedSource",
     "load_source",
-    "merge_env",
     "object_overrides",
 ]
 
@@ -96,18 +95,6 @@ def object_overrides(obj: str) -> dict[str, Any]:
     return {"sim": {"object": {"types": [obj]}}}
 
 
-def merge_env(base: Mapping[str, Any], overrides: Mapping[str, Any]) -> dict[str, Any]:
-    """``EnvConfig`` keyword dict ``base`` with ``overrides`` applied; nested dicts (``sim``, its
-    ``hand`` and ``object``) are merged key by key instead of replaced."""
-    out = dict(base)
-    for key, value in overrides.items():
-        if isinstance(value, Mapping) and isinstance(out.get(key), Mapping):
-            out[key] = merge_env(out[key], value)
-        else:
-            out[key] = value
-    return out
-
-
 class PolicySource(ABC):
     """A policy that drives the env's worlds. Subclasses set :attr:`info` and :attr:`label` and
     implement :meth:`make_env` and :meth:`__call__`."""
@@ -118,8 +105,10 @@ class PolicySource(ABC):
     """Short human-readable name, for titles."""
 
     @abstractmethod
-    def make_env(self, overrides: Mapping[str, Any], num_envs: int, device: torch.device, seed: int) -> EnvBase:
-        """The env this policy runs in (its ``EnvConfig`` with ``overrides`` merged in)."""
+    def make_env(
+        self, overrides: Mapping[str, Any], num_envs: int, device: torch.device, seed: int
+    ) -> ForceGripTransformedEnv:
+        """The env this policy runs in (its ``EnvConfig`` with the table ``overrides`` applied)."""
 
     @abstractmethod
     def __call__(self, td: TensorDictBase) -> TensorDictBase:
@@ -139,8 +128,7 @@ class CheckpointSource(PolicySource):
         self.label = f"checkpoint epoch {self.ckpt['epoch']}"
 
     def make_env(self, overrides, num_envs, device, seed):
-        merged = merge_env(self.cfg.env, overrides)
-        return build_env(self.cfg, self.ckpt, num_envs, device, seed, {k: merged[k] for k in overrides})
+        return checkpoint_env(self.cfg, self.ckpt, num_envs, device, seed, overrides)
 
     def __call__(self, td):
         with set_exploration_type(ExplorationType.DETERMINISTIC):
@@ -204,7 +192,7 @@ class OnnxSource(PolicySource):
                 "substeps": c["substeps"],
                 "force_cap": c["force_cap_n"],
             }
-        return make_env(merge_env(env_cfg, overrides), num_envs, device, seed)
+        return make_env(env_config(EnvConfig.from_dict(env_cfg), overrides), num_envs, device, seed)
 
     def __call__(self, td):
         obs = td.get("observation_flat")
@@ -224,10 +212,10 @@ class ScriptedSource(PolicySource):
         self._controller: GripController | None = None
 
     def make_env(self, overrides, num_envs, device, seed):
-        env = make_env(dict(overrides), num_envs, device, seed)
+        env = make_env(env_config(EnvConfig(), overrides), num_envs, device, seed)
         self._controller = GripController(self.cfg, num_envs, env.device)
         self._sim = env.base_env.sim
-        self._f_max = next(t for t in env.transform if isinstance(t, ForceReward)).f_max
+        self._f_max = env.config.f_max
         return env
 
     def __call__(self, td):

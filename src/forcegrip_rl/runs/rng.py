@@ -32,13 +32,14 @@ def set_global_rng_state(state: dict[str, Any]) -> None:
 
 
 def rng_state(env: Any) -> dict[str, Any]:
-    """The process-wide streams and the env's own (``env.get_rng_state()``, None without one)."""
-    return {**global_rng_state(), "env": env.get_rng_state() if hasattr(env, "get_rng_state") else None}
+    """The process-wide streams and the env's own (``env.get_rng_state()``)."""
+    return {**global_rng_state(), "env": env.get_rng_state()}
 
 
 def set_rng_state(state: dict[str, Any], env: Any) -> bool:
     """Restore the process-wide streams and the env's; False when the env's stream could not be
-    restored exactly (saved on another device type: ``env.set_rng_state`` re-seeds it)."""
+    restored exactly (saved on another device type: ``env.set_rng_state`` re-seeds it). A state
+    without the env's stream (None) restores the process-wide streams alone."""
     set_global_rng_state(state)
     if state["env"] is not None:
         return env.set_rng_state(state["env"]) is not False

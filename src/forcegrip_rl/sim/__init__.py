@@ -2,7 +2,7 @@
 
 from forcegrip_rl.sim.hand import HandConfig
 from forcegrip_rl.sim.objects import OBJECT_TYPES, ObjectConfig
-from forcegrip_rl.sim.simulator import GRAVITY, ContactOverflowError, HandSimulator, SimConfig
+from forcegrip_rl.sim.simulator import GRAVITY, ContactOverflowError, HandSimulator, PhysicsConfig, SimConfig
 
 __all__ = [
     "GRAVITY",
@@ -11,5 +11,6 @@ __all__ = [
     "HandConfig",
     "HandSimulator",
     "ObjectConfig",
+    "PhysicsConfig",
     "SimConfig",
 ]

@@ -32,7 +32,7 @@ from forcegrip_rl.sim import kernels
 from forcegrip_rl.sim.hand import HandConfig, add_hand
 from forcegrip_rl.sim.objects import OBJECT_TYPES, ObjectConfig, add_object, object_sampling
 
-__all__ = ["INITIAL_POSES", "ContactOverflowError", "HandSimulator", "SimConfig", "initial_pose"]
+__all__ = ["INITIAL_POSES", "ContactOverflowError", "HandSimulator", "PhysicsConfig", "SimConfig", "initial_pose"]
 
 GRAVITY = 9.81
 """Gravity magnitude [m/s^2]; 1 kgf = GRAVITY N."""
@@ -48,15 +48,10 @@ class ContactOverflowError(RuntimeError):
 
 
 @dataclass
-class SimConfig:
-    """Physics settings. Every field is validated in ``__post_init__``."""
+class PhysicsConfig:
+    """Physics settings of every world (what a recipe's ``env.sim`` holds): :class:`SimConfig` less
+    the batch (worlds, device, seed). Every field is validated in ``__post_init__``."""
 
-    num_worlds: int = 4
-    """Number of parallel worlds N."""
-    device: str = "cpu"
-    """Warp/torch device: "cpu" or "cuda" / "cuda:K"."""
-    seed: int = 0
-    """Seed of the simulator's own random draws (objects, wrist rotation, initial hand pose)."""
     physics_dt: float = 1.0 / 120.0
     """Physics step [s] (ForceGrip: 120 Hz)."""
     substeps: int = 4
@@ -118,8 +113,6 @@ class SimConfig:
     object: ObjectConfig = field(default_factory=ObjectConfig)
 
     def __post_init__(self):
-        if self.num_worlds < 1:
-            raise ValueError(f"SimConfig.num_worlds must be >= 1, got {self.num_worlds}")
         if not (self.physics_dt > 0.0 and self.substeps >= 1):
             raise ValueError("SimConfig.physics_dt must be > 0 and substeps >= 1")
         if self.initial_pose not in INITIAL_POSES:
@@ -128,9 +121,7 @@ class SimConfig:
             raise ValueError(f"SimConfig.on_overflow must be 'raise' or 'warn', got {self.on_overflow!r}")
         if self.cone not in ("elliptic", "pyramidal"):
             raise ValueError(f"SimConfig.cone must be 'elliptic' or 'pyramidal', got {self.cone!r}")
-        if self.contacts_per_world is None:
-            self.contacts_per_world = 256 if "mesh" in self.object.types else 64
-        if self.contacts_per_world < 1 or self.solver_iterations < 1 or self.ls_iterations < 1:
+        if (self.contacts_per_world is not None and self.contacts_per_world < 1) or self.solver_iterations < 1 or self.ls_iterations < 1:
             raise ValueError("SimConfig.contacts_per_world, solver_iterations and ls_iterations must be >= 1")
         if self.max_delta_deg <= 0.0 or self.force_cap <= 0.0 or self.hold_time < 0.0:
             raise ValueError("SimConfig.max_delta_deg and force_cap must be > 0, hold_time >= 0")
@@ -144,6 +135,25 @@ class SimConfig:
     @property
     def decision_dt(self) -> float:
         return self.physics_dt * self.substeps
+
+
+@dataclass
+class SimConfig(PhysicsConfig):
+    """Physics settings and the batch of one :class:`HandSimulator`."""
+
+    num_worlds: int = 4
+    """Number of parallel worlds N."""
+    device: str = "cpu"
+    """Warp/torch device: "cpu" or "cuda" / "cuda:K"."""
+    seed: int = 0
+    """Seed of the simulator's own random draws (objects, wrist rotation, initial hand pose)."""
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.num_worlds < 1:
+            raise ValueError(f"SimConfig.num_worlds must be >= 1, got {self.num_worlds}")
+        if self.contacts_per_world is None:
+            self.contacts_per_world = 256 if "mesh" in self.object.types else 64
 
 
 INITIAL_POSES = ("ready", "open", "zero")

@@ -1,14 +1,12 @@
 """ForceGrip's env transforms: trigger, wrist motion, geometry sensors, rewards, flat observation."""
 
-from forcegrip_rl.transforms.observations import FLAT_LAYOUT, FLAT_SIZE, FlatObservation, unity_x_mask
+from forcegrip_rl.transforms.observations import FlatObservation, unity_x_mask
 from forcegrip_rl.transforms.rewards import ForceReward, ProximityReward, force_reward, proximity_reward
 from forcegrip_rl.transforms.sensing import SurfaceSensors, VoxelSensors
 from forcegrip_rl.transforms.trigger import TriggerHistory, TriggerSignal
 from forcegrip_rl.transforms.wrist import WristMotion
 
 __all__ = [
-    "FLAT_LAYOUT",
-    "FLAT_SIZE",
     "FlatObservation",
     "ForceReward",
     "ProximityReward",

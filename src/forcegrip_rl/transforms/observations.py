@@ -3,36 +3,13 @@ Unity policy's layout."""
 
 from __future__ import annotations
 
-import itertools
-
 import torch
 from torchrl.data import Composite, Unbounded
 from torchrl.envs import Transform
 
-__all__ = ["FLAT_LAYOUT", "FLAT_SIZE", "FLAT_SLICES", "OBJECT_PARTS", "TASK_PARTS", "FlatObservation", "unity_x_mask"]
+from forcegrip_rl.layout import FLAT_LAYOUT, FLAT_SIZE, FLAT_SLICES, HAND_VEC3_SPANS, OBS_KEYS
 
-FLAT_LAYOUT = (
-    (("obs", "hand"), 186, False),  # positions (3-vectors: 66), then joint-space blocks
-    ("gravity", 3, True),
-    (("obs", "gvs"), 450, False),
-    (("obs", "lvs"), 2160, False),
-    ("closest", 69, True),
-    ("normals", 69, True),
-    ("contact_force", 57, True),
-    ("trigger_history", 6, False),
-    ("prev_action", 23, False),
-)
-"""(key, size, is a list of 3-vectors) in the order of meta_hand.json's observation_layout."""
-_BOUNDS = (0, *itertools.accumulate(size for _, size, _ in FLAT_LAYOUT))
-FLAT_SIZE = _BOUNDS[-1]  # 3023
-FLAT_SLICES = {key: slice(a, b) for (key, _, _), a, b in zip(FLAT_LAYOUT, _BOUNDS, _BOUNDS[1:])}
-"""Where each key's values lie in the flat observation."""
-HAND_VEC3_SPANS = ((0, 66), (89, 140))
-"""Spans of ("obs", "hand") that are 3-vectors: joint/tip positions and link velocities."""
-OBJECT_PARTS = ("closest", "gravity", "normals")
-"""The concatenation order of ("obs", "object") (141 values)."""
-TASK_PARTS = ("contact_force", "prev_action", "trigger_history")
-"""The concatenation order of ("obs", "task") (86 values)."""
+__all__ = ["FlatObservation", "unity_x_mask"]
 
 
 def unity_x_mask(device=None) -> torch.Tensor:
@@ -43,7 +20,7 @@ def unity_x_mask(device=None) -> torch.Tensor:
         part = mask[FLAT_SLICES[key]]  # a view
         if vec3:
             part[0::3] = True
-        elif key == ("obs", "hand"):
+        elif key == OBS_KEYS["hand"]:
             for lo, hi in HAND_VEC3_SPANS:
                 part[lo:hi:3] = True
     return mask.to(device)

@@ -7,7 +7,7 @@ from torchrl.data import Bounded, Composite, Unbounded
 from torchrl.envs import Transform
 
 from forcegrip_rl.sensors import ClosestPointSensor, VoxelSensor
-from forcegrip_rl.transforms.trigger import _reset_mask
+from forcegrip_rl.transforms.common import reset_mask
 
 __all__ = ["SurfaceSensors", "VoxelSensors"]
 
@@ -25,7 +25,7 @@ class _SimSensor(Transform):
     def _reset(self, tensordict, tensordict_reset):
         # a partial reset senses only the reset worlds: the others keep their step observation
         # (TorchRL takes only the reset worlds' entries from the reset tensordict)
-        return self._write(tensordict_reset, _reset_mask(tensordict, tensordict_reset))
+        return self._write(tensordict_reset, reset_mask(tensordict, tensordict_reset))
 
 
 class VoxelSensors(_SimSensor):

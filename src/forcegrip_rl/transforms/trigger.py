@@ -5,19 +5,12 @@ from __future__ import annotations
 import math
 
 import torch
-from tensordict import TensorDictBase
 from torchrl.data import Bounded, Composite
 from torchrl.envs import Transform
 
+from forcegrip_rl.transforms.common import is_full_reset, reset_mask
+
 __all__ = ["TriggerHistory", "TriggerSignal"]
-
-
-def _reset_mask(tensordict: TensorDictBase | None, tensordict_reset: TensorDictBase) -> torch.Tensor:
-    """(N,) bool of the envs being reset (all when the reset carries no "_reset" entry)."""
-    n = tensordict_reset.batch_size[0]
-    if tensordict is not None and "_reset" in tensordict.keys():
-        return tensordict.get("_reset").reshape(n).to(tensordict_reset.device)
-    return torch.ones(n, dtype=torch.bool, device=tensordict_reset.device)
 
 
 class TriggerSignal(Transform):
@@ -27,7 +20,10 @@ class TriggerSignal(Transform):
     Varying mode: u(t) = clip(offset + amp * sin(2 pi f t + phase) + noise, 0, 1) with per-episode
     f ~ U(freq_range) [Hz], amp ~ U(amp_range), offset ~ U(offset_range), phase ~ U(0, 2 pi) and
     per-decision noise ~ N(0, noise_std^2) clipped to +-noise_clip; t [s] since the episode start.
-    ``fixed_levels`` (N,) overrides both (evaluation: the trigger held at given levels).
+    ``fixed_levels`` (N,) overrides both (evaluation: the trigger held at given levels; a live
+    viewer writes it). ``track`` (T,) overrides all (a scripted trigger, play): every env's value at
+    the t-th decision since the last full reset is ``track[min(t, T - 1)]``, whether its episode
+    restarted meanwhile or not (one user's trigger for all hands).
     Parameters are drawn for every env at each reset and applied to the reset ones only, from the
     base env's generator.
     """
@@ -41,6 +37,8 @@ class TriggerSignal(Transform):
         offset_range: tuple[float, float] = (-1.0, 1.0),
         noise_std: float = 0.05,
         noise_clip: float = 0.1,
+        fixed_levels: torch.Tensor | None = None,
+        track: torch.Tensor | None = None,
     ):
         super().__init__(in_keys=[], out_keys=["trigger"])
         for name, (lo, hi) in (("freq_range", freq_range), ("amp_range", amp_range), ("offset_range", offset_range)):
@@ -52,7 +50,9 @@ class TriggerSignal(Transform):
         self.varying = varying
         self.freq_range, self.amp_range, self.offset_range = freq_range, amp_range, offset_range
         self.noise_std, self.noise_clip = noise_std, noise_clip
-        self.fixed_levels: torch.Tensor | None = None
+        self.fixed_levels = fixed_levels
+        self.track = track
+        self._clock = 0  # decisions since the last full reset (a host int: no device read)
         self._params = None  # (N, 5): const, f, amp, offset, phase
         self._t = None  # (N,) decisions since reset
 
@@ -69,7 +69,9 @@ class TriggerSignal(Transform):
         n = const.shape[0]
         noise = torch.randn(n, generator=self._gen, device=device) * self.noise_std
         noise = noise.clamp(-self.noise_clip, self.noise_clip)
-        if self.fixed_levels is not None:
+        if self.track is not None:
+            u = self.track[min(self._clock, len(self.track) - 1)].to(device).expand(n)
+        elif self.fixed_levels is not None:
             u = self.fixed_levels.to(device)
         elif self.varying:
             t = self._t * self.decision_dt
@@ -80,7 +82,9 @@ class TriggerSignal(Transform):
 
     def _reset(self, tensordict, tensordict_reset):
         n, dev = tensordict_reset.batch_size[0], tensordict_reset.device
-        mask = _reset_mask(tensordict, tensordict_reset)
+        mask = reset_mask(tensordict, tensordict_reset)
+        if is_full_reset(tensordict):
+            self._clock = 0
         params = torch.stack(
             [
                 torch.rand(n, generator=self._gen, device=dev),
@@ -102,6 +106,7 @@ class TriggerSignal(Transform):
 
     def _step(self, tensordict, next_tensordict):
         self._t = self._t + 1.0
+        self._clock += 1
         next_tensordict.set("trigger", self._value(next_tensordict.device))
         return next_tensordict
 
@@ -124,7 +129,7 @@ class TriggerHistory(Transform):
         self.length = length
 
     def _reset(self, tensordict, tensordict_reset):
-        mask = _reset_mask(tensordict, tensordict_reset)[:, None]
+        mask = reset_mask(tensordict, tensordict_reset)[:, None]
         u = tensordict_reset.get("trigger")
         fresh = u.expand(-1, self.length)
         old = tensordict.get("trigger_history", None) if tensordict is not None else None

@@ -9,7 +9,7 @@ import warp as wp
 from torchrl.envs import Transform
 
 from forcegrip_rl.sim.kernels import integrate_wrist
-from forcegrip_rl.transforms.trigger import _reset_mask
+from forcegrip_rl.transforms.common import reset_mask
 
 __all__ = ["WristMotion"]
 
@@ -47,7 +47,7 @@ class WristMotion(Transform):
 
     def _reset(self, tensordict, tensordict_reset):
         n, dev = tensordict_reset.batch_size[0], tensordict_reset.device
-        mask = _reset_mask(tensordict, tensordict_reset)[:, None]
+        mask = reset_mask(tensordict, tensordict_reset)[:, None]
         if self._v is None or self._v.shape[0] != n:
             S = self._sim.cfg.substeps
             self._v, self._w = torch.zeros(n, 3, device=dev), torch.zeros(n, 3, device=dev)

@@ -30,10 +30,10 @@ import warp as wp
 from torchrl.envs.utils import step_mdp
 
 from forcegrip_rl.assets import load_hand_spec
+from forcegrip_rl.envs import DECISION_HZ
 from forcegrip_rl.recipes.sources import OBJECTS, PolicySource, object_overrides
 from forcegrip_rl.sim import HandConfig
 from forcegrip_rl.sim.hand import add_hand
-from forcegrip_rl.transforms import ForceReward, TriggerSignal, WristMotion
 from forcegrip_rl.viz.scene import (
     ARROW_COLOR,
     HAND_COLOR,
@@ -47,7 +47,6 @@ from forcegrip_rl.viz.scene import (
 
 __all__ = ["LiveViewer", "ViewConfig"]
 
-DECISION_HZ = 30.0
 WRIST_MOTIONS = ("still", "random (P3)")
 _UNIT_SCALE = {
     int(newton.GeoType.ELLIPSOID): (1.0, 1.0, 1.0),
@@ -101,10 +100,6 @@ class ViewConfig:
             raise ValueError("ViewConfig: rate >= 0, plot_seconds > 0, panel_every >= 1 and motion_episode >= 1")
         if not 0 <= self.port < 65536:
             raise ValueError(f"ViewConfig.port must be in [0, 65535], got {self.port}")
-
-
-def _transform(env, cls):
-    return next(t for t in env.transform if isinstance(t, cls))
 
 
 class LiveViewer:
@@ -210,9 +205,7 @@ class LiveViewer:
             env.close()
             raise ValueError("the live viewer draws primitive objects only; this env draws mesh objects")
         self.env, self.sim = env, env.base_env.sim
-        self._signal = _transform(self.env, TriggerSignal)
-        self._wrist = _transform(self.env, WristMotion)
-        self.f_max = _transform(self.env, ForceReward).f_max
+        self._signal, self._wrist, self.f_max = self.env.trigger, self.env.wrist, self.env.config.f_max
         self._signal.fixed_levels = torch.full((1,), self._trigger, device=self.env.device)
         self._wrist.enabled = self._wrist_motion
         self.observation = self.env.reset()

@@ -21,12 +21,12 @@ import numpy as np
 import warp as wp
 from PIL import Image, ImageDraw, ImageFont
 
+from forcegrip_rl.envs import DECISION_HZ
 from forcegrip_rl.viz.scene import ARROW_COLOR, CameraConfig, camera_frame, color_shapes, follow_gain, force_arrows
 
 __all__ = ["VIDEO_FORMATS", "ReplayConfig", "ReplayRecorder", "ReplayRenderer", "TraceStrip"]
 
 VIDEO_FORMATS = ("gif", "mp4")
-DECISION_HZ = 30.0
 
 
 @dataclass
