@@ -45,7 +45,6 @@ def bench(n: int, args) -> dict:
     env.curriculum.advance(0)
     agent = make_agent(ModelConfig(), device)
     ppo = PPOConfig(
-        num_envs=n,
         rollout_steps=args.rollout,
         update_epochs=args.update_epochs,
         num_minibatches=args.minibatches,

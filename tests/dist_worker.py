@@ -27,7 +27,7 @@ cfg = load_config(
         "run.name='dist'",
         "run.epochs=2",
         "run.progress=false",
-        "ppo.num_envs=2",
+        "env.num_envs=2",
         "ppo.rollout_steps=4",
     ],
 )

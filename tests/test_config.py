@@ -14,10 +14,10 @@ from forcegrip_rl.recipes.config import (
     config_from_dict,
     config_to_dict,
     dump_toml,
-    env_config_class,
     load_config,
     resolve_device_defaults,
 )
+from forcegrip_rl.envs import EnvConfig
 from forcegrip_rl.recipes.ppo import build_parser, main
 
 RECIPES = Path(__file__).resolve().parents[1] / "recipes"
@@ -25,8 +25,8 @@ RECIPES = Path(__file__).resolve().parents[1] / "recipes"
 
 def test_defaults():
     cfg = load_config()
-    assert cfg.ppo.lr == 3e-4 and cfg.ppo.num_envs == 0 and cfg.run.epochs == 0  # 0: device default
-    assert cfg.env == {} and cfg.model.el_off is False
+    assert cfg.ppo.lr == 3e-4 and cfg.env.num_envs == 0 and cfg.run.epochs == 0  # 0: device default
+    assert cfg.env == EnvConfig() and cfg.model.el_off is False
 
 
 def test_cli_override_types():
@@ -50,10 +50,13 @@ def test_cli_override_types():
     assert cfg.ppo.entropy_coeff == 0.0 and isinstance(cfg.ppo.entropy_coeff, float)
 
 
-def test_env_overrides_pass_through():
+def test_env_overrides_are_typed():
     cfg = apply_overrides(RecipeConfig(), ["env.curriculum=C3", "env.proximity_reward=false", "env.schedule=[10, 5]"])
-    assert cfg.env["curriculum"] == "C3" and cfg.env["proximity_reward"] is False
-    assert list(cfg.env["schedule"]) == [10, 5]
+    assert cfg.env.curriculum == "C3" and cfg.env.proximity_reward is False
+    assert cfg.env.schedule == (10, 5)
+    nested = apply_overrides(cfg, ["env.sim.hand.drive_kd=0.2", "env.sim={hold_time=1.0}", "env.num_envs=12"])
+    assert nested.env.sim.hand.drive_kd == 0.2 and nested.env.sim.hold_time == 1.0 and nested.env.num_envs == 12
+    assert nested.env.curriculum == "C3"  # a table sets the keys it names, the rest stay
 
 
 def test_unknown_key_lists_valid_keys():
@@ -110,9 +113,9 @@ def test_shipped_recipes_load(name):
     cfg = load_config(RECIPES / f"{name}.toml")
     assert cfg.run.name == name
     expected = {"pr_off": "C1", "el_off": "C1", "smoke": "C1"}.get(name, name.upper())
-    assert cfg.env["curriculum"] == expected
+    assert cfg.env.curriculum == expected
     assert cfg.model.el_off is (name == "el_off")
-    assert cfg.env.get("proximity_reward", True) is (name != "pr_off")
+    assert cfg.env.proximity_reward is (name != "pr_off")
 
 
 def test_dump_toml_round_trips():
@@ -126,25 +129,58 @@ def test_device_defaults():
     cfg = RecipeConfig()
     cpu = resolve_device_defaults(cfg, torch.device("cpu"))
     cuda = resolve_device_defaults(cfg, torch.device("cuda"))
-    assert (cpu.ppo.num_envs, cpu.ppo.rollout_steps) == (
+    assert (cpu.env.num_envs, cpu.ppo.rollout_steps) == (
         DEVICE_DEFAULTS["cpu"]["num_envs"],
         DEVICE_DEFAULTS["cpu"]["rollout_steps"],
     )
-    assert cpu.ppo.num_envs <= 16 and cpu.run.epochs <= 50
-    assert cuda.ppo.num_envs >= 1024 and cuda.run.epochs == 2400
+    assert cpu.env.num_envs <= 16 and cpu.run.epochs <= 50
+    assert cuda.env.num_envs >= 1024 and cuda.run.epochs == 2400
     explicit = resolve_device_defaults(
-        apply_overrides(cfg, ["ppo.num_envs=12", "ppo.rollout_steps=2"]), torch.device("cuda")
+        apply_overrides(cfg, ["env.num_envs=12", "ppo.rollout_steps=2"]), torch.device("cuda")
     )
-    assert (explicit.ppo.num_envs, explicit.ppo.rollout_steps) == (12, 2)
+    assert (explicit.env.num_envs, explicit.ppo.rollout_steps) == (12, 2)
     with pytest.raises(ConfigError, match="divisible"):
-        resolve_device_defaults(apply_overrides(cfg, ["ppo.num_envs=3", "ppo.rollout_steps=3"]), torch.device("cpu"))
+        resolve_device_defaults(apply_overrides(cfg, ["env.num_envs=3", "ppo.rollout_steps=3"]), torch.device("cpu"))
 
 
-def test_env_group_checked_against_env_config_when_installed():
-    if env_config_class() is None:
-        pytest.skip("forcegrip_rl.envs.EnvConfig not available yet")
+def test_ppo_num_envs_is_a_deprecated_alias(capsys):
+    """Old recipe files, overrides and saved configs set ppo.num_envs: read as env.num_envs."""
+    cfg = config_from_dict({"ppo": {"num_envs": 6, "lr": 1e-3}})
+    assert cfg.env.num_envs == 6 and cfg.ppo.lr == 1e-3
+    assert "ppo.num_envs is deprecated" in capsys.readouterr().err
+    assert apply_overrides(RecipeConfig(), ["ppo.num_envs=5"]).env.num_envs == 5
+    assert "ppo.num_envs is deprecated" in capsys.readouterr().err
+    saved = config_from_dict({"env": {"curriculum": "C2"}, "ppo": {"num_envs": 7}}, notify_deprecated=False)
+    assert saved.env.num_envs == 7 and saved.env.curriculum == "C2"
+    assert capsys.readouterr().err == ""
+    with pytest.raises(ConfigError, match="set env.num_envs only"):
+        config_from_dict({"env": {"num_envs": 4}, "ppo": {"num_envs": 8}})
+
+
+def test_env_group_checked_against_env_config():
     with pytest.raises(ConfigError, match="valid env keys"):
         apply_overrides(RecipeConfig(), ["env.no_such_option=1"])
+
+
+@pytest.mark.parametrize(
+    "table, message",
+    [
+        ({"env": {"sim": {"hand": {"stiffness": 1.0}}}}, "unknown key(s) env.sim.hand.stiffness; valid env.sim.hand keys:"),
+        ({"env": {"num_envs": "many"}}, "env.num_envs must be an integer, got 'many'"),
+        ({"env": {"sim": {"substeps": 2.5}}}, "env.sim.substeps must be an integer, got 2.5"),
+        ({"env": {"trigger_levels": [0.5, "x"]}}, "env.trigger_levels"),
+        ({"env": {"sim": {"object": {"types": "sphere"}}}}, "env.sim.object.types must be a list"),
+        ({"env": {"sim": 3}}, "env.sim must be a table"),
+        ({"env": {"num_envs": -1}}, "num_envs must be >= 0"),
+        ({"env": {"trigger_levels": [0.5], "trigger_track": [0.5]}}, "exclude each other"),
+        ({"model": {"trunk_widths": [64, "x"]}}, "model.trunk_widths[1] must be an integer"),
+    ],
+)
+def test_loader_errors_are_one_line(table, message):
+    with pytest.raises(ConfigError) as err:
+        config_from_dict(table)
+    text = str(err.value)
+    assert message in text and "\n" not in text, text
 
 
 def test_cli_help_lists_flags():
@@ -162,7 +198,7 @@ def test_cli_help_lists_flags():
         ("env.sim={hand={drive_kd='x'}}", "env.sim.hand.drive_kd must be a number"),
         ("env.sim={object={types=['cube']}}", "'cube'"),
         ("env.sim={object=3}", "env.sim.object must be a table"),
-        ("env.sim={num_worlds=3}", "must not set num_worlds"),
+        ("env.sim={num_worlds=3}", "unknown key(s) env.sim.num_worlds"),
         ("env.trigger_freq_range=[1.0, 0.5]", "freq_range must satisfy lo <= hi"),
         ("env.flat_frame='left'", "frame must be 'ovr' or 'unity'"),
         ("env.termination_distance=nan", "must be a number, got nan"),
@@ -170,8 +206,6 @@ def test_cli_help_lists_flags():
     ],
 )
 def test_bad_values_fail_at_print_config(override, message, capsys):
-    if env_config_class() is None:
-        pytest.skip("forcegrip_rl.envs.EnvConfig not available yet")
     assert main(["--print-config", "--set", override]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("error: ") and "\n" not in err and message in err, err

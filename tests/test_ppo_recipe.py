@@ -117,7 +117,7 @@ def test_training_improves_reward(tmp_path):
         tmp_path,
         "run.epochs=30",
         "run.checkpoint_every=30",
-        "ppo.num_envs=8",
+        "env.num_envs=8",
         "ppo.rollout_steps=16",
         "ppo.lr=1e-3",
         "env.schedule=[1000, 1000]",

@@ -74,8 +74,7 @@ def check_env_config(cfg: EnvConfig) -> None:
     value fails when a config is read (``--print-config`` included), not minutes later."""
     sim = make_sim_config(cfg, 1, "cpu", 0)
     _control_parts(cfg, sim.decision_dt, 1, "cpu")
-    if cfg.flat_observation:
-        FlatObservation(cfg.flat_frame)
+    FlatObservation(cfg.flat_frame)
 
 
 def make_env(cfg: EnvConfig | None = None, num_envs: int | None = None, device="cpu", seed: int = 0) -> ForceGripTransformedEnv:

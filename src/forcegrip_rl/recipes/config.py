@@ -335,8 +335,17 @@ def parse_overrides(overrides: Sequence[str]) -> dict[str, Any]:
             node = node.setdefault(part, {})
             if not isinstance(node, dict):
                 raise ConfigError(f"override {item!r} sets a key inside {part!r}, which an earlier override set whole")
-        node[path[-1]] = _parse_literal(text.strip())
+        _set(node, path[-1], _parse_literal(text.strip()))
     return table
+
+
+def _set(node: dict[str, Any], key: str, value: Any) -> None:
+    """``node[key] = value``, a table value merged key by key into a table already there."""
+    if isinstance(value, Mapping) and isinstance(node.get(key), dict):
+        for k, v in value.items():
+            _set(node[key], k, v)
+    else:
+        node[key] = dict(value) if isinstance(value, Mapping) else value
 
 
 def load_config(path: str | Path | None = None, overrides: Sequence[str] = ()) -> RecipeConfig:
