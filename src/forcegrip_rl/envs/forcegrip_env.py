@@ -14,10 +14,16 @@ Keys written by the base env (wrist frame, SI units, float32):
         the joint limits) [rad], as the demo's previousAction.
     "object_drift" (N, 1): distance of the object from its spawn position, wrist frame [m].
     "held" (N, 1) bool: the object is still held kinematic.
+    ("sim", "body_q") (N, B, 7): every body's pose, world frame [m, xyzw] (what the geometry
+        sensors and the wrist motion read); ("sim", "object_type") (N,) int32 (sensors' type ids),
+        ("sim", "object_size") (N, 3) [m], ("sim", "object_pose") (N, 7) world frame.
     "reward" (N, 1): 0 here; reward transforms add their terms.
     "terminated": object_drift > termination_distance (never while held), or a world whose physics
         state became non-finite (its observations read 0; its reset restores it).
 Action: "action" (N, 23) in [-1, 1], the change of each DoF target as a fraction of max_delta_deg.
+Optional input ("wrist_traj", "pos"|"quat"|"lin_vel"|"ang_vel") (N, S, 3|4|3|3): the wrist's pose and
+velocity for each physics step of the decision, world frame (written by the wrist-motion transform;
+without it the wrist holds still).
 """
 
 from __future__ import annotations
@@ -25,12 +31,12 @@ from __future__ import annotations
 import hashlib
 
 import torch
+import warp as wp
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from forcegrip_rl.layout import ACTION_SIZE, HAND_SIZE, PART_SIZES
-from forcegrip_rl.sensors import ObjectGeometry
 from forcegrip_rl.sim import HandSimulator, SimConfig
 
 __all__ = ["ForceGripEnv"]
@@ -65,6 +71,14 @@ class ForceGripEnv(EnvBase):
             prev_action=f(PART_SIZES["prev_action"]),
             object_drift=f(1),
             held=Categorical(2, shape=(n, 1), dtype=torch.bool, device=self.device),
+            sim=Composite(
+                body_q=f(self.sim.bodies_per_world, 7),
+                object_type=Unbounded(shape=(n,), dtype=torch.int32, device=self.device),
+                object_size=f(3),
+                object_pose=f(7),
+                shape=(n,),
+                device=self.device,
+            ),
             shape=(n,),
             device=self.device,
         )
@@ -72,40 +86,24 @@ class ForceGripEnv(EnvBase):
         self.reward_spec = f(1)
         bool_spec = lambda: Categorical(2, shape=(n, 1), dtype=torch.bool, device=self.device)
         self.done_spec = Composite(done=bool_spec(), terminated=bool_spec(), shape=(n,), device=self.device)
-        self._obj_type = torch.zeros(n, dtype=torch.int32, device=self.device)
-        self._obj_size = torch.zeros(n, 3, device=self.device)
-        self._obj_pose = torch.zeros(n, 7, device=self.device)
         self._mesh = None
         mesh = sim_cfg.object.mesh
         if mesh is not None:
-            import warp as wp
-
             self._mesh = wp.Mesh(
                 points=wp.array(mesh.vertices, dtype=wp.vec3, device=self.sim.device),
                 indices=wp.array(mesh.faces.ravel(), dtype=wp.int32, device=self.sim.device),
             )
-        self._geometry = ObjectGeometry.from_torch(
-            self._obj_type, self._obj_size, self._obj_pose, self._mesh.id if self._mesh is not None else 0
-        )
 
-    def body_q_view(self):
-        """The simulator's body poses as a Warp (N, bodies) ``transform`` array [m, xyzw], world
-        frame (a view, no copy)."""
-        return self.sim.body_q_array
-
-    def object_geometry(self) -> ObjectGeometry:
-        """The objects for the geometry sensors (type, size, world pose), as of the last
-        observation (its arrays are updated in place by every step and reset)."""
-        return self._geometry
+    @property
+    def mesh_id(self) -> int:
+        """``wp.Mesh.id`` of the mesh object shared by the mesh worlds (0 without one), for the
+        geometry sensors; the env keeps the mesh alive."""
+        return self._mesh.id if self._mesh is not None else 0
 
     # -------------------------------------------------------------- helpers
     def _observe(self) -> TensorDict:
         s = self.sim
         n = s.num_worlds
-        self._obj_type.copy_(s.object_type)
-        self._obj_size.copy_(s.object_size)
-        self._obj_pose[:, :3].copy_(s.object_pos_w)
-        self._obj_pose[:, 3:].copy_(s.object_quat_w)
         hand = torch.cat(
             [
                 torch.cat([s.joint_pos, s.tip_pos], 1).reshape(n, 66),
@@ -129,6 +127,10 @@ class ForceGripEnv(EnvBase):
                 "prev_action": s.last_delta.clone(),
                 "object_drift": torch.nan_to_num(drift, nan=0.0),
                 "held": held,
+                ("sim", "body_q"): wp.to_torch(s.body_q_array).clone(),
+                ("sim", "object_type"): s.object_type.to(torch.int32, copy=True),
+                ("sim", "object_size"): s.object_size.clone(),
+                ("sim", "object_pose"): torch.cat([s.object_pos_w, s.object_quat_w], dim=-1),
                 "terminated": terminated,
                 "done": terminated.clone(),
             },
@@ -148,6 +150,10 @@ class ForceGripEnv(EnvBase):
         return out
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        traj = tensordict.get("wrist_traj", None)
+        if traj is not None:  # the decision's wrist trajectory, handed to the simulator
+            for key, value in self.sim.wrist_traj.items():
+                value.copy_(traj.get(key))
         self.sim.step(tensordict.get("action"))
         out = self._observe()
         out.set("reward", torch.zeros(*self.batch_size, 1, device=self.device))

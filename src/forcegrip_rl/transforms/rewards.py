@@ -23,8 +23,11 @@ def proximity_reward(closest: torch.Tensor, weights: torch.Tensor, coef: float =
 
 
 class _RewardTerm(Transform):
-    def __init__(self, stat_key: str, enabled: bool):
-        super().__init__(in_keys=[], out_keys=["reward", ("stats", stat_key)])
+    """A reward term: reads ``in_keys``, adds its value to "reward" when ``enabled`` and logs it
+    as ``("stats", stat_key)`` (with ``extra_stats``, other ("stats", *) entries it writes)."""
+
+    def __init__(self, stat_key: str, enabled: bool, in_keys, extra_stats=()):
+        super().__init__(in_keys=in_keys, out_keys=["reward", *(("stats", k) for k in (stat_key, *extra_stats))])
         self.stat_key = stat_key
         self.enabled = enabled
 
@@ -46,13 +49,16 @@ class _RewardTerm(Transform):
 
 
 class ForceReward(_RewardTerm):
-    """Adds r_f to "reward"; the target uses the trigger history the agent observed when it acted.
-    Logs ("stats", "force_reward"), ("stats", "target_kgf"), ("stats", "grip_kgf"), ("stats", "trigger")."""
+    """Adds r_f to "reward" from the new "grip_kgf"; the target uses the "trigger_history" the agent
+    observed when it acted. Logs ("stats", "force_reward"), ("stats", "target_kgf"), ("stats",
+    "grip_kgf"), ("stats", "trigger") (the trigger it acted on)."""
+
+    EXTRA_STATS = ("target_kgf", "grip_kgf", "trigger")
 
     def __init__(self, f_max: float = 10.0, coef: float = 1.0, enabled: bool = True):
         if f_max <= 0.0 or coef <= 0.0:
             raise ValueError("ForceReward: f_max and coef must be > 0")
-        super().__init__("force_reward", enabled)
+        super().__init__("force_reward", enabled, ["grip_kgf", "trigger_history", "trigger"], self.EXTRA_STATS)
         self.f_max, self.coef = float(f_max), float(coef)
 
     def _step(self, tensordict, next_tensordict):
@@ -66,14 +72,14 @@ class ForceReward(_RewardTerm):
 
     def _reset(self, tensordict, tensordict_reset):
         tensordict_reset = super()._reset(tensordict, tensordict_reset)
-        for k in ("target_kgf", "grip_kgf", "trigger"):
+        for k in self.EXTRA_STATS:
             tensordict_reset.set(("stats", k), torch.zeros_like(tensordict_reset.get(("stats", self.stat_key))))
         return tensordict_reset
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         observation_spec = super().transform_observation_spec(observation_spec)
         n, dev = observation_spec.shape, observation_spec.device
-        for k in ("target_kgf", "grip_kgf", "trigger"):
+        for k in self.EXTRA_STATS:
             observation_spec[("stats", k)] = Unbounded(shape=(*n, 1), dtype=torch.float32, device=dev)
         return observation_spec
 
@@ -83,7 +89,7 @@ class ProximityReward(_RewardTerm):
     as ("stats", "proximity_reward"))."""
 
     def __init__(self, weights, coef: float = 0.07, enabled: bool = True):
-        super().__init__("proximity_reward", enabled)
+        super().__init__("proximity_reward", enabled, ["closest"])
         self.register_buffer("weights", torch.as_tensor(weights, dtype=torch.float32))
         self.coef = float(coef)
 

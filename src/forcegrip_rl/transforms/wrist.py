@@ -14,9 +14,15 @@ from forcegrip_rl.transforms.common import reset_mask
 __all__ = ["WristMotion"]
 
 
+TRAJ_KEYS = {"pos": wp.vec3, "quat": wp.quat, "lin_vel": wp.vec3, "ang_vel": wp.vec3}
+"""Parts of the ("wrist_traj", *) entries and their Warp types: (N, S) per physics step, world frame."""
+
+
 class WristMotion(Transform):
-    """Before each decision, writes the wrist's pose/velocity for each physics step into the
-    simulator (``sim.wrist_traj``). When ``enabled`` and the object is no longer held (the 0.5 s
+    """Before each decision, writes the wrist's pose/velocity for each physics step of it into the
+    action tensordict, ``("wrist_traj", "pos"|"quat"|"lin_vel"|"ang_vel")`` (N, S, 3|4|3|3), world
+    frame, from ``"held"`` and the wrist's current pose in ``("sim", "body_q")``; the base env hands
+    them to the simulator. When ``enabled`` and the object is no longer held (the 0.5 s
     stabilisation is over), every physics step draws a random linear acceleration (uniform direction,
     magnitude U(0, max_lin_acc) [m/s^2]) and angular acceleration (U(0, max_ang_acc_deg) [deg/s^2])
     and integrates them (semi-implicit Euler); otherwise the wrist holds still. Velocities restart
@@ -26,7 +32,9 @@ class WristMotion(Transform):
     def __init__(self, enabled: bool = False, max_lin_acc: float = 2.0, max_ang_acc_deg: float = 360.0):
         if max_lin_acc < 0.0 or max_ang_acc_deg < 0.0:
             raise ValueError("WristMotion accelerations must be >= 0")
-        super().__init__(in_keys=[], out_keys=[])
+        super().__init__(
+            in_keys_inv=["held", ("sim", "body_q")], out_keys_inv=[("wrist_traj", k) for k in TRAJ_KEYS]
+        )
         self.enabled = enabled
         self.max_lin_acc = float(max_lin_acc)
         self.max_ang_acc = math.radians(max_ang_acc_deg)
@@ -53,12 +61,11 @@ class WristMotion(Transform):
             self._v, self._w = torch.zeros(n, 3, device=dev), torch.zeros(n, 3, device=dev)
             self._lin, self._ang = torch.zeros(n, S, 3, device=dev), torch.zeros(n, S, 3, device=dev)
             self._moving = torch.zeros(n, dtype=torch.uint8, device=dev)
-            traj = self._sim.wrist_traj
+            self._traj = {k: torch.zeros(n, S, 4 if k == "quat" else 3, device=dev) for k in TRAJ_KEYS}
             v3 = lambda t: wp.from_torch(t, dtype=wp.vec3)
             self._arrays = (
                 [v3(self._lin), v3(self._ang), wp.from_torch(self._moving, dtype=wp.uint8)],
-                [v3(self._v), v3(self._w), v3(traj["pos"]), wp.from_torch(traj["quat"], dtype=wp.quat)]
-                + [v3(traj["lin_vel"]), v3(traj["ang_vel"])],
+                [v3(self._v), v3(self._w)] + [wp.from_torch(self._traj[k], dtype=t) for k, t in TRAJ_KEYS.items()],
             )
         self._v.masked_fill_(mask, 0.0)
         self._w.masked_fill_(mask, 0.0)
@@ -70,13 +77,16 @@ class WristMotion(Transform):
         sim, gen = self._sim, self.parent.base_env.generator
         self._random_vectors(self._lin, self.max_lin_acc, gen)
         self._random_vectors(self._ang, self.max_ang_acc, gen)
-        torch.logical_not(sim.held, out=self._moving.view(torch.bool))
+        torch.logical_not(tensordict.get("held").reshape(-1), out=self._moving.view(torch.bool))
         inputs, outputs = self._arrays
+        body_q = wp.from_torch(tensordict.get(("sim", "body_q")), dtype=wp.transform)
         wp.launch(
             integrate_wrist,
             dim=sim.num_worlds,
-            inputs=[*inputs, sim.body_q_array, sim.cfg.physics_dt],
+            inputs=[*inputs, body_q, sim.cfg.physics_dt],
             outputs=outputs,
             device=sim.device,
         )
+        for key, value in self._traj.items():  # views of the kernel's outputs
+            tensordict.set(("wrist_traj", key), value)
         return tensordict
