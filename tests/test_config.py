@@ -6,6 +6,7 @@ import pytest
 import tomllib
 import torch
 
+from forcegrip_rl.envs import EnvConfig
 from forcegrip_rl.recipes.config import (
     DEVICE_DEFAULTS,
     ConfigError,
@@ -17,7 +18,6 @@ from forcegrip_rl.recipes.config import (
     load_config,
     resolve_device_defaults,
 )
-from forcegrip_rl.envs import EnvConfig
 from forcegrip_rl.recipes.ppo import build_parser, main
 
 RECIPES = Path(__file__).resolve().parents[1] / "recipes"

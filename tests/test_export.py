@@ -31,6 +31,7 @@ from forcegrip_rl.deploy import (
 )
 from forcegrip_rl.envs import EnvConfig, make_env
 from forcegrip_rl.envs.factory import make_sim_config
+from forcegrip_rl.layout import FLAT_SLICES
 from forcegrip_rl.models import ModelConfig, make_agent
 from forcegrip_rl.recipes.evaluate import load_agent
 from forcegrip_rl.recipes.export import main as export_main
@@ -39,7 +40,6 @@ from forcegrip_rl.recipes.play import trigger_profile
 from forcegrip_rl.recipes.ppo import train
 from forcegrip_rl.runs import load_checkpoint
 from forcegrip_rl.sim import HandSimulator, SimConfig
-from forcegrip_rl.layout import FLAT_SLICES
 
 TINY = ModelConfig(
     hand_widths=[32],

@@ -30,9 +30,9 @@ import torch
 from torch import nn
 
 from forcegrip_rl.assets import load_hand_json, load_hand_spec
+from forcegrip_rl.layout import FLAT_SIZE, FLAT_SLICES, OBJECT_PARTS, TASK_PARTS
 from forcegrip_rl.models import ForceGripAgent
 from forcegrip_rl.sim import GRAVITY, SimConfig
-from forcegrip_rl.layout import FLAT_SIZE, FLAT_SLICES, OBJECT_PARTS, TASK_PARTS
 from forcegrip_rl.transforms.observations import unity_x_mask
 
 if TYPE_CHECKING:

@@ -36,11 +36,11 @@ from forcegrip_rl.deploy import (
     unity_config_path,
 )
 from forcegrip_rl.envs import make_sim_config
+from forcegrip_rl.layout import FLAT_SIZE
 from forcegrip_rl.recipes.cli import int_at_least
 from forcegrip_rl.recipes.config import ConfigError
 from forcegrip_rl.recipes.trained import load_agent, paper_label
 from forcegrip_rl.runs import RunError, load_checkpoint, run_dir_of
-from forcegrip_rl.layout import FLAT_SIZE
 
 __all__ = ["check_onnx", "export_checkpoint", "main", "reference_outputs"]
 

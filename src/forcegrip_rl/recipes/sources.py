@@ -28,9 +28,8 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from forcegrip_rl.control import GripController, GripControllerConfig
 from forcegrip_rl.deploy import FRAMES, DemoContract
-from forcegrip_rl.envs import ForceGripTransformedEnv
+from forcegrip_rl.envs import EnvConfig, ForceGripTransformedEnv, make_env
 from forcegrip_rl.recipes.config import ConfigError
-from forcegrip_rl.envs import EnvConfig, make_env
 from forcegrip_rl.recipes.trained import checkpoint_env, env_config, load_agent
 from forcegrip_rl.runs import CheckpointError, load_checkpoint
 
