@@ -307,3 +307,18 @@ def test_integrate_wrist_is_semi_implicit_euler():
     torch.testing.assert_close(v, rv)
     torch.testing.assert_close(w, rw)
     assert torch.equal(v[1], v0[1])  # not moving: velocity unchanged
+
+
+def test_newton_adapter_names_missing_private_members():
+    """A Newton without the private solver members the simulator relies on fails at construction,
+    in one line naming them and the version the adapter was written against."""
+    from types import SimpleNamespace
+
+    from forcegrip_rl.sim import newton_adapter
+
+    solver = SimpleNamespace(_kinematic_weld_body=None, _kinematic_weld_eq=None)
+    with pytest.raises(RuntimeError, match="_update_model_inertial_properties, _invalidate_contact_fast_path") as err:
+        newton_adapter.check_solver(solver)
+    assert newton_adapter.NEWTON_VERSION in str(err.value) and "\n" not in str(err.value)
+    with pytest.raises(RuntimeError, match="no weld for root body 7"):
+        newton_adapter.root_weld_equality(solver, 7)

@@ -15,6 +15,10 @@ from forcegrip_rl.sim.objects import ObjectSampling, bounding_radius, object_ine
 
 __all__ = [
     "HandClearance",
+    "MujocoObjectArrays",
+    "ObjectHold",
+    "ObjectShapes",
+    "WristTrack",
     "accumulate_forces",
     "clear_hand",
     "drive_roots",
@@ -27,32 +31,59 @@ __all__ = [
 ]
 
 
+@wp.struct
+class WristTrack:
+    """The decision's prescribed wrist trajectory, one entry per physics step (world frame: position
+    [m], orientation, linear [m/s] and angular [rad/s] velocity), and the wrist's free joint in the
+    state (coordinate and DoF offsets within a world)."""
+
+    pos: wp.array2d(dtype=wp.vec3)
+    rot: wp.array2d(dtype=wp.quat)
+    lin_vel: wp.array2d(dtype=wp.vec3)
+    ang_vel: wp.array2d(dtype=wp.vec3)
+    coord: int
+    dof: int
+
+
+@wp.struct
+class ObjectHold:
+    """The object's hold: timer [physics steps] and pose (world frame) per world, where the object
+    sits in the state (coordinate / DoF offsets, Newton body) and in MuJoCo (weld equality, body,
+    first DoF), the mass scale while held, the contact mass [kg] (<= 0: its own mass), and each
+    world's own mass [kg] and principal inertia [kg m^2]."""
+
+    hold_left: wp.array(dtype=wp.int32)
+    hold_pose: wp.array(dtype=wp.transform)
+    coord: int
+    dof: int
+    body: int
+    weld: int
+    mj_body: int
+    mj_dof: int
+    hold_mass_scale: float
+    contact_mass: float
+    mass: wp.array(dtype=wp.float32)
+    inertia: wp.array(dtype=wp.vec3)
+
+
+@wp.struct
+class MujocoObjectArrays:
+    """The MuJoCo Warp model and data arrays the step kernel writes for the object (per world):
+    equality activity, body mass and inertia, and the contact regularisation weights."""
+
+    eq_active: wp.array2d(dtype=wp.bool)
+    body_mass: wp.array2d(dtype=wp.float32)
+    body_inertia: wp.array2d(dtype=wp.vec3)
+    body_invweight: wp.array2d(dtype=wp.vec2)
+    dof_invweight: wp.array2d(dtype=wp.float32)
+
+
 @wp.kernel
 def drive_roots(
     substep: int,
-    wrist_pos: wp.array2d(dtype=wp.vec3),
-    wrist_rot: wp.array2d(dtype=wp.quat),
-    wrist_lin_vel: wp.array2d(dtype=wp.vec3),
-    wrist_ang_vel: wp.array2d(dtype=wp.vec3),
-    hold_left: wp.array(dtype=wp.int32),
-    hold_pose: wp.array(dtype=wp.transform),
-    wrist_coord: int,
-    wrist_dof: int,
-    object_coord: int,
-    object_dof: int,
-    object_body: int,
-    object_weld: int,
-    mj_object_body: int,
-    mj_object_dof: int,
-    hold_mass_scale: float,
-    contact_mass: float,
-    object_mass: wp.array(dtype=wp.float32),
-    object_inertia: wp.array(dtype=wp.vec3),
-    eq_active: wp.array2d(dtype=wp.bool),
-    mj_body_mass: wp.array2d(dtype=wp.float32),
-    mj_body_inertia: wp.array2d(dtype=wp.vec3),
-    mj_body_invweight: wp.array2d(dtype=wp.vec2),
-    mj_dof_invweight: wp.array2d(dtype=wp.float32),
+    wrist: WristTrack,
+    obj: ObjectHold,
+    mj: MujocoObjectArrays,
     joint_q: wp.array2d(dtype=wp.float32),
     joint_qd: wp.array2d(dtype=wp.float32),
     body_q: wp.array2d(dtype=wp.transform),
@@ -62,57 +93,57 @@ def drive_roots(
 ):
     """Pose the kinematic wrist at this physics step's prescribed pose/velocity (world frame) and hold
     the object while its hold timer [physics steps] runs: pose reset to the hold pose with zero
-    velocity, its weld equality ``object_weld`` active, its MuJoCo mass and inertia scaled by
-    ``hold_mass_scale`` (so fingers cannot push it, as a kinematic body) and its weight cancelled by
-    an external force (world frame, N). Once the timer is over the weld is off and the object's own
+    velocity, its weld equality ``obj.weld`` active, its MuJoCo mass and inertia scaled by
+    ``obj.hold_mass_scale`` (so fingers cannot push it, as a kinematic body) and its weight cancelled
+    by an external force (world frame, N). Once the timer is over the weld is off and the object's own
     mass properties (kg, kg m^2) are back. The object's contact weights (``body_invweight0``,
-    ``dof_invweight0``) come from ``contact_mass`` [kg] held or not (<= 0: the current mass)."""
+    ``dof_invweight0``) come from ``obj.contact_mass`` [kg] held or not (<= 0: the current mass)."""
     w = wp.tid()
-    p = wrist_pos[w, substep]
-    q = wrist_rot[w, substep]
-    v = wrist_lin_vel[w, substep]
-    om = wrist_ang_vel[w, substep]
+    p = wrist.pos[w, substep]
+    q = wrist.rot[w, substep]
+    v = wrist.lin_vel[w, substep]
+    om = wrist.ang_vel[w, substep]
     for i in range(3):
-        joint_q[w, wrist_coord + i] = p[i]
-        joint_qd[w, wrist_dof + i] = v[i]
-        joint_qd[w, wrist_dof + 3 + i] = om[i]
+        joint_q[w, wrist.coord + i] = p[i]
+        joint_qd[w, wrist.dof + i] = v[i]
+        joint_qd[w, wrist.dof + 3 + i] = om[i]
     for i in range(4):
-        joint_q[w, wrist_coord + 3 + i] = q[i]
+        joint_q[w, wrist.coord + 3 + i] = q[i]
     body_q[w, 0] = wp.transform(p, q)
     body_qd[w, 0] = wp.spatial_vector(v, om)
-    held = hold_left[w] > 0
-    eq_active[w, object_weld] = held
+    held = obj.hold_left[w] > 0
+    mj.eq_active[w, obj.weld] = held
     scale = float(1.0)
     if held:
-        scale = hold_mass_scale
-    m = object_mass[w] * scale
-    inertia = object_inertia[w] * scale
-    mj_body_mass[w, mj_object_body] = m
-    mj_body_inertia[w, mj_object_body] = inertia
+        scale = obj.hold_mass_scale
+    m = obj.mass[w] * scale
+    inertia = obj.inertia[w] * scale
+    mj.body_mass[w, obj.mj_body] = m
+    mj.body_inertia[w, obj.mj_body] = inertia
     # contact regularisation weights: from contact_mass (same while held and after), else the true mass
     cm = m
-    if contact_mass > 0.0:
-        cm = contact_mass
+    if obj.contact_mass > 0.0:
+        cm = obj.contact_mass
     ci = inertia * (cm / m)
     rot = (1.0 / ci[0] + 1.0 / ci[1] + 1.0 / ci[2]) / 3.0
-    mj_body_invweight[w, mj_object_body] = wp.vec2(1.0 / cm, rot)
+    mj.body_invweight[w, obj.mj_body] = wp.vec2(1.0 / cm, rot)
     for i in range(3):
-        mj_dof_invweight[w, mj_object_dof + i] = 1.0 / cm
-        mj_dof_invweight[w, mj_object_dof + 3 + i] = rot
-    body_f[w, object_body] = wp.spatial_vector(-m * gravity * wp.where(held, 1.0, 0.0), wp.vec3())
+        mj.dof_invweight[w, obj.mj_dof + i] = 1.0 / cm
+        mj.dof_invweight[w, obj.mj_dof + 3 + i] = rot
+    body_f[w, obj.body] = wp.spatial_vector(-m * gravity * wp.where(held, 1.0, 0.0), wp.vec3())
     if held:
-        hold_left[w] = hold_left[w] - 1
-        x = hold_pose[w]
+        obj.hold_left[w] = obj.hold_left[w] - 1
+        x = obj.hold_pose[w]
         hp = wp.transform_get_translation(x)
         hq = wp.transform_get_rotation(x)
         for i in range(3):
-            joint_q[w, object_coord + i] = hp[i]
-            joint_qd[w, object_dof + i] = 0.0
-            joint_qd[w, object_dof + 3 + i] = 0.0
+            joint_q[w, obj.coord + i] = hp[i]
+            joint_qd[w, obj.dof + i] = 0.0
+            joint_qd[w, obj.dof + 3 + i] = 0.0
         for i in range(4):
-            joint_q[w, object_coord + 3 + i] = hq[i]
-        body_q[w, object_body] = x
-        body_qd[w, object_body] = wp.spatial_vector()
+            joint_q[w, obj.coord + 3 + i] = hq[i]
+        body_q[w, obj.body] = x
+        body_qd[w, obj.body] = wp.spatial_vector()
 
 
 @wp.kernel
@@ -335,29 +366,39 @@ def start_episodes(
     diverged[w] = False
 
 
+@wp.struct
+class ObjectShapes:
+    """Where a world's object collider and body sit in Newton's model (shape and body rows per
+    world, the object's offsets), its mass [kg] and a mesh object's principal inertia [kg m^2], and
+    the model arrays the reset writes (collider scale, broad-phase radius and AABB; body mass
+    properties)."""
+
+    shapes_per_world: int
+    object_shape: int
+    bodies_per_world: int
+    object_body: int
+    mass: float
+    mesh_inertia: wp.vec3
+    shape_scale: wp.array(dtype=wp.vec3)
+    shape_radius: wp.array(dtype=float)
+    aabb_lower: wp.array(dtype=wp.vec3)
+    aabb_upper: wp.array(dtype=wp.vec3)
+    body_mass: wp.array(dtype=float)
+    body_inv_mass: wp.array(dtype=float)
+    body_inertia: wp.array(dtype=wp.mat33)
+    body_inv_inertia: wp.array(dtype=wp.mat33)
+    body_com: wp.array(dtype=wp.vec3)
+
+
 @wp.kernel
 def write_object_shapes(
+    c: ObjectShapes,
     mask: wp.array(dtype=wp.bool),
     object_type: wp.array(dtype=wp.int64),
     object_size: wp.array(dtype=wp.vec3),
-    shapes_per_world: int,
-    object_shape: int,
-    bodies_per_world: int,
-    object_body: int,
-    mass: float,
-    mesh_inertia: wp.vec3,
-    shape_scale: wp.array(dtype=wp.vec3),
-    shape_radius: wp.array(dtype=float),
-    aabb_lower: wp.array(dtype=wp.vec3),
-    aabb_upper: wp.array(dtype=wp.vec3),
-    body_mass: wp.array(dtype=float),
-    body_inv_mass: wp.array(dtype=float),
-    body_inertia: wp.array(dtype=wp.mat33),
-    body_inv_inertia: wp.array(dtype=wp.mat33),
-    body_com: wp.array(dtype=wp.vec3),
 ):
     """Rescale the object's collider (Newton scale, broad-phase radius and half AABB) and set its
-    mass properties (``mass`` [kg], solid-body inertia, centre of mass at the origin) in the masked
+    mass properties (``c.mass`` [kg], solid-body inertia, centre of mass at the origin) in the masked
     worlds; run after ``select_body_variants``, which resets them to the variant's."""
     w = wp.tid()
     if not mask[w]:
@@ -369,18 +410,18 @@ def write_object_shapes(
         scale = wp.vec3(size[0], size[2], 0.0)  # Newton cylinder scale: (radius, half height)
     if t == 3:
         scale = wp.vec3(1.0)
-    r = w * shapes_per_world + object_shape
-    shape_scale[r] = scale
-    shape_radius[r] = bounding_radius(t, size)
-    aabb_lower[r] = -size
-    aabb_upper[r] = size
-    b = w * bodies_per_world + object_body
-    inertia = object_inertia(t, size, mass, mesh_inertia)
-    body_mass[b] = mass
-    body_inv_mass[b] = 1.0 / mass
-    body_inertia[b] = wp.diag(inertia)
-    body_inv_inertia[b] = wp.diag(wp.cw_div(wp.vec3(1.0), inertia))
-    body_com[b] = wp.vec3(0.0)
+    r = w * c.shapes_per_world + c.object_shape
+    c.shape_scale[r] = scale
+    c.shape_radius[r] = bounding_radius(t, size)
+    c.aabb_lower[r] = -size
+    c.aabb_upper[r] = size
+    b = w * c.bodies_per_world + c.object_body
+    inertia = object_inertia(t, size, c.mass, c.mesh_inertia)
+    c.body_mass[b] = c.mass
+    c.body_inv_mass[b] = 1.0 / c.mass
+    c.body_inertia[b] = wp.diag(inertia)
+    c.body_inv_inertia[b] = wp.diag(wp.cw_div(wp.vec3(1.0), inertia))
+    c.body_com[b] = wp.vec3(0.0)
 
 
 @wp.struct

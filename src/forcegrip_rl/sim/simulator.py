@@ -28,7 +28,7 @@ import warp as wp
 from newton.sensors import SensorContact
 
 from forcegrip_rl.assets import HandSpec, load_hand_spec
-from forcegrip_rl.sim import kernels
+from forcegrip_rl.sim import kernels, newton_adapter
 from forcegrip_rl.sim.hand import HandConfig, add_hand
 from forcegrip_rl.sim.objects import OBJECT_TYPES, ObjectConfig, add_object, object_sampling
 
@@ -258,6 +258,7 @@ class HandSimulator:
             ls_iterations=cfg.ls_iterations,
             cone=cfg.cone,
         )
+        newton_adapter.check_solver(self.solver)
         self.pipeline = newton.CollisionPipeline(
             m, broad_phase="explicit", rigid_contact_max=cfg.contacts_per_world * n, verify_buffers=False
         )
@@ -273,10 +274,7 @@ class HandSimulator:
             opt.warn_overflow = int(opt.warn_overflow) & ~_QUALITY_BITS
         # The object is held by its (otherwise inactive) kinematic-root weld, switched per world by
         # the step kernel: no model notification, so holds and releases cost nothing extra.
-        welds = self.solver._kinematic_weld_body
-        if welds is None or not np.any(welds[0] == obj_body):
-            raise RuntimeError("SolverMuJoCo built no weld for the object root (needs kinematic_switchable_roots)")
-        self._obj_weld = int(self.solver._kinematic_weld_eq.numpy()[int(np.flatnonzero(welds[0] == obj_body)[0])])
+        self._obj_weld = newton_adapter.root_weld_equality(self.solver, obj_body)
         self.state_0, self.state_1 = m.state(), m.state()
         self.control = m.control()
         newton.eval_fk(m, m.joint_q, m.joint_qd, self.state_0)
@@ -384,7 +382,27 @@ class HandSimulator:
         self._graph = None
         self._t_mj_body_mass = wp.to_torch(mjm.body_mass)
         self._t_mj_body_inertia = wp.to_torch(mjm.body_inertia)
+        self._drive = self._drive_constants()
         self._allocate_episode_start(n)
+
+    def _drive_constants(self) -> tuple[kernels.WristTrack, kernels.ObjectHold, kernels.MujocoObjectArrays]:
+        """The step kernel's wrist trajectory, object hold and MuJoCo arrays (built once: every
+        array in them is allocated once and written in place)."""
+        cfg, mjm = self.cfg, self.solver.mjw_model
+        wrist = kernels.WristTrack()
+        wrist.pos, wrist.rot, wrist.lin_vel, wrist.ang_vel = self._wrist_pos, self._wrist_rot, self._wrist_v, self._wrist_w
+        wrist.coord, wrist.dof = self._wrist_coord, self._wrist_dof
+        obj = kernels.ObjectHold()
+        obj.hold_left, obj.hold_pose = self._hold_left, self._hold_pose
+        obj.coord, obj.dof, obj.body, obj.weld = self._obj_coord, self._obj_dof, self._obj_body, self._obj_weld
+        obj.mj_body, obj.mj_dof = self._mj_obj_body, self._mj_obj_dof
+        obj.hold_mass_scale, obj.contact_mass = cfg.hold_mass_scale, cfg.contact_mass or 0.0
+        obj.mass, obj.inertia = self._obj_mass, self._obj_inertia
+        mj = kernels.MujocoObjectArrays()
+        mj.eq_active = self.solver.mjw_data.eq_active
+        mj.body_mass, mj.body_inertia = mjm.body_mass, mjm.body_inertia
+        mj.body_invweight, mj.dof_invweight = mjm.body_invweight0, mjm.dof_invweight0
+        return wrist, obj, mj
 
     def _allocate_episode_start(self, n: int) -> None:
         """Constants and buffers of :meth:`reset` (random draws, world mask, kernel views)."""
@@ -442,26 +460,15 @@ class HandSimulator:
         if mesh is not None:
             inertia = np.diag(np.asarray(mesh.moment_inertia)) / max(float(mesh.mass), 1e-12) * cfg.object.mass
         m = self.model
-        self._object_shape_args = [
-            self._reset_mask,
-            self._wp_object_type,
-            self._wp_object_size,
-            self.shapes_per_world,
-            self._obj_shape,
-            self.bodies_per_world,
-            self._obj_body,
-            cfg.object.mass,
-            wp.vec3(*[float(x) for x in inertia]),
-            m.shape_scale,
-            m.shape_collision_radius,
-            m.shape_collision_aabb_lower,
-            m.shape_collision_aabb_upper,
-            m.body_mass,
-            m.body_inv_mass,
-            m.body_inertia,
-            m.body_inv_inertia,
-            m.body_com,
-        ]
+        shapes = kernels.ObjectShapes()
+        shapes.shapes_per_world, shapes.object_shape = self.shapes_per_world, self._obj_shape
+        shapes.bodies_per_world, shapes.object_body = self.bodies_per_world, self._obj_body
+        shapes.mass, shapes.mesh_inertia = cfg.object.mass, wp.vec3(*[float(x) for x in inertia])
+        shapes.shape_scale, shapes.shape_radius = m.shape_scale, m.shape_collision_radius
+        shapes.aabb_lower, shapes.aabb_upper = m.shape_collision_aabb_lower, m.shape_collision_aabb_upper
+        shapes.body_mass, shapes.body_inv_mass, shapes.body_com = m.body_mass, m.body_inv_mass, m.body_com
+        shapes.body_inertia, shapes.body_inv_inertia = m.body_inertia, m.body_inv_inertia
+        self._object_shape_args = [shapes, self._reset_mask, self._wp_object_type, self._wp_object_size]
 
     def _hand_clearance(self) -> kernels.HandClearance:
         """Constants of the spawn-clearance kernel: the capsules of world 0 (body, pose, radius, half
@@ -568,8 +575,7 @@ class HandSimulator:
     def _write_object_mujoco_inertia(self) -> None:
         """Push the objects' mass properties into MuJoCo (cheap: two kernels) and keep them as the
         per-world base values the step kernel scales while an object is held."""
-        self.solver._update_model_inertial_properties()
-        self.solver._invalidate_contact_fast_path()
+        newton_adapter.push_inertial_properties(self.solver)
         self._t_obj_mass.copy_(self._t_mj_body_mass[:, self._mj_obj_body])
         self._t_obj_inertia.copy_(self._t_mj_body_inertia[:, self._mj_obj_body])
 
@@ -621,44 +627,12 @@ class HandSimulator:
 
     def _physics_steps(self) -> None:
         cfg = self.cfg
-        mjm = self.solver.mjw_model
         for s in range(cfg.substeps):
             jq, jqd, bq, bqd, bf = self._views[id(self.state_0)]
             wp.launch(
                 kernels.drive_roots,
                 dim=self.num_worlds,
-                inputs=[
-                    s,
-                    self._wrist_pos,
-                    self._wrist_rot,
-                    self._wrist_v,
-                    self._wrist_w,
-                    self._hold_left,
-                    self._hold_pose,
-                    self._wrist_coord,
-                    self._wrist_dof,
-                    self._obj_coord,
-                    self._obj_dof,
-                    self._obj_body,
-                    self._obj_weld,
-                    self._mj_obj_body,
-                    self._mj_obj_dof,
-                    cfg.hold_mass_scale,
-                    cfg.contact_mass or 0.0,
-                    self._obj_mass,
-                    self._obj_inertia,
-                    self.solver.mjw_data.eq_active,
-                    mjm.body_mass,
-                    mjm.body_inertia,
-                    mjm.body_invweight0,
-                    mjm.dof_invweight0,
-                    jq,
-                    jqd,
-                    bq,
-                    bqd,
-                    bf,
-                    wp.vec3(0.0, 0.0, -GRAVITY),
-                ],
+                inputs=[s, *self._drive, jq, jqd, bq, bqd, bf, wp.vec3(0.0, 0.0, -GRAVITY)],
                 device=self.device,
             )
             self.pipeline.collide(self.state_0, self.contacts)
