@@ -12,7 +12,7 @@
 # enough to ride with bundle half 2 (~47 MiB; 64 MiB per call): carry both, `cp -r .device/c1ckpt
 # /tmp/c1ckpt`, then set CKPT_IN=/tmp/c1ckpt; the pieces are joined into RUN_DIR/checkpoints first.
 # EXTRA (more --set overrides), EVAL_EPISODES (default 4096) and SQUEEZE_EPISODES (per level, default
-# 64) serve small CPU trials of this script.
+# 64) serve small CPU trials of this script; KEEP_CACHE=1 returns the Warp kernel cache (see the end).
 set -uo pipefail
 secs=${1:-300}
 run=${2:-/tmp/runs/c1gpu}
@@ -46,4 +46,13 @@ split -b 15000000 -d "$latest" "$out/$(basename "$latest").part."
 episodes=${EVAL_EPISODES:-4096}
 python -m forcegrip_rl.recipes.evaluate --checkpoint "$run" --episodes "$episodes" --out "$out/eval" 2>&1 | grep -v '^Module' | tail -4
 python -m forcegrip_rl.recipes.evaluate --checkpoint "$run" --can-squeeze --levels 11 --episodes "${SQUEEZE_EPISODES:-64}" --out "$out/eval" 2>&1 | grep -v '^Module' | tail -4
+# KEEP_CACHE=1: also return Warp's kernel cache ($WARP_CACHE_PATH) as one file if it fits the device
+# tool's 16 MiB, so that a later fresh machine can skip the ~140 s cold compile (carry it in an
+# ignored folder and unpack it into $WARP_CACHE_PATH before the run). H100 and H200 share sm_90.
+if [ -n "${KEEP_CACHE:-}" ] && [ -n "${WARP_CACHE_PATH:-}" ] && [ -d "$WARP_CACHE_PATH" ]; then
+  tar -C "$WARP_CACHE_PATH" -cJf /tmp/warp_cache.tar.xz . && size=$(stat -c %s /tmp/warp_cache.tar.xz)
+  # at most 8 files come back: the Table-2 markdown (its JSON holds the same) gives way if needed
+  [ "$(find "$out" -type f | wc -l)" -ge 8 ] && rm -f "$out"/eval/table2_*.md
+  if [ "${size:-0}" -lt 16000000 ]; then mv /tmp/warp_cache.tar.xz "$out/"; else echo "gpu_c1: Warp cache is $size bytes packed: not returned" >&2; fi
+fi
 ls "$out" "$out/eval"
