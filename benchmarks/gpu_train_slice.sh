@@ -1,11 +1,12 @@
 #!/usr/bin/env bash
-# One GPU call's worth of C1 training: a slice of the paper's schedule (P1 1200, P2 400, to 2400 epochs;
+# One GPU call's worth of training: a slice of a recipe's run (RECIPE, default recipes/c1.toml: the paper's
+# schedule, P1 1200, P2 400, to 2400 epochs; recipes/c2..c6, pr_off, el_off give Table 2's other runs;
 # --max-minutes stops it cleanly with a checkpoint), then Table-2 metrics and
 # the can squeeze on the latest checkpoint. Results land in $OUT (or ./gpu_out): log.csv, train.txt,
 # eval/, and the latest checkpoint in 15 MB pieces (epoch_XXXXXX.pt.part.NN) so that it comes back
 # through the device tool's 16 MiB-per-file limit.
 # At most 8 files come back from a call: pieces, log.csv, train.txt, p1_gate.json and the four eval files.
-#   bash benchmarks/gpu_c1.sh [TRAIN_SECONDS] [RUN_DIR]
+#   [RECIPE=recipes/c4.toml] bash benchmarks/gpu_train_slice.sh [TRAIN_SECONDS] [RUN_DIR]
 # Re-running with the same RUN_DIR resumes the run (exactly, from its last periodic checkpoint).
 # A later session continues from the pieces: copy them (and log.csv) into an ignored folder, e.g.
 # .device/c1ckpt/. New runs write slim checkpoints (run.checkpoint_optimizer=false, about 6 MB), small
@@ -15,18 +16,19 @@
 # 64) serve small CPU trials of this script; KEEP_CACHE=1 returns the Warp kernel cache (see the end).
 set -uo pipefail
 secs=${1:-300}
-run=${2:-/tmp/runs/c1gpu}
+recipe=${RECIPE:-recipes/c1.toml}
+run=${2:-/tmp/runs/$(basename "$recipe" .toml)gpu}
 out=${OUT:-gpu_out}
 mkdir -p "$out/eval"
 root=$(dirname "$run"); name=$(basename "$run")
 if [ -n "${CKPT_IN:-}" ] && ! ls "$run"/checkpoints/epoch_*.pt >/dev/null 2>&1; then
   first=$(ls "$CKPT_IN"/epoch_*.pt.part.* 2>/dev/null | head -1)
-  if [ -z "$first" ]; then echo "gpu_c1: no epoch_*.pt.part.* in $CKPT_IN" >&2; exit 2; fi
+  if [ -z "$first" ]; then echo "gpu_train_slice: no epoch_*.pt.part.* in $CKPT_IN" >&2; exit 2; fi
   ckpt=$(basename "${first%.part.*}")
   mkdir -p "$run/checkpoints"
   cat "$CKPT_IN/$ckpt".part.* >"$run/checkpoints/$ckpt" || exit 2
   [ -f "$CKPT_IN/log.csv" ] && cp "$CKPT_IN/log.csv" "$run/log.csv"
-  echo "gpu_c1: resuming from $ckpt (carried in $CKPT_IN)"
+  echo "gpu_train_slice: resuming from $ckpt (carried in $CKPT_IN)"
 fi
 # shellcheck disable=SC2086  # EXTRA is a list of words
 # --max-minutes stops cleanly with a checkpoint before the slice's time is up (no lost epochs)
@@ -35,7 +37,7 @@ if ls "$run"/checkpoints/epoch_*.pt >/dev/null 2>&1; then
   python -m forcegrip_rl.recipes.ppo --resume "$run" --max-minutes "$minutes" --wandb disabled \
     --set run.progress=false ${EXTRA:-} >"$out/train.txt" 2>&1
 else
-  python -m forcegrip_rl.recipes.ppo recipes/c1.toml --set "run.root='$root'" --set "run.name='$name'" \
+  python -m forcegrip_rl.recipes.ppo "$recipe" --set "run.root='$root'" --set "run.name='$name'" \
     --max-minutes "$minutes" --set run.checkpoint_every=50 --set run.checkpoint_optimizer=false --wandb disabled \
     --set run.progress=false ${EXTRA:-} >"$out/train.txt" 2>&1
 fi
@@ -53,6 +55,6 @@ if [ -n "${KEEP_CACHE:-}" ] && [ -n "${WARP_CACHE_PATH:-}" ] && [ -d "$WARP_CACH
   tar -C "$WARP_CACHE_PATH" -cJf /tmp/warp_cache.tar.xz . && size=$(stat -c %s /tmp/warp_cache.tar.xz)
   # at most 8 files come back: the Table-2 markdown (its JSON holds the same) gives way if needed
   [ "$(find "$out" -type f | wc -l)" -ge 8 ] && rm -f "$out"/eval/table2_*.md
-  if [ "${size:-0}" -lt 16000000 ]; then mv /tmp/warp_cache.tar.xz "$out/"; else echo "gpu_c1: Warp cache is $size bytes packed: not returned" >&2; fi
+  if [ "${size:-0}" -lt 16000000 ]; then mv /tmp/warp_cache.tar.xz "$out/"; else echo "gpu_train_slice: Warp cache is $size bytes packed: not returned" >&2; fi
 fi
 ls "$out" "$out/eval"
