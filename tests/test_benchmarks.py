@@ -53,3 +53,18 @@ def test_training_loop_benchmark_accounts_for_its_epoch(tmp_path, capsys):
     assert abs(row["epoch_s"] - sum(split.values())) < 1e-9
     assert row["agent_steps_per_s"] == 2 * 3 / row["epoch_s"]
     assert row["env_only_s"] > 0 and row["inference_only_s"] > 0
+
+
+def test_policy_hold_protocols_on_the_shipped_policy():
+    """benchmarks/policy_hold.py in the full env: the shipped policy keeps a sphere at u = 0.5 and
+    grips near the 5 kgf asked; the staircase reports one error per level and the holding fraction."""
+    import argparse
+
+    import policy_hold
+
+    policy = Path(__file__).resolve().parents[1] / "policies" / "c1.pt"
+    args = argparse.Namespace(worlds=2, wrist_motion=False, device="cpu", seed=11, seconds=1.5, levels=[0.5])
+    (row,) = policy_hold.levels(policy, args, "sphere")
+    assert row["holding"] == 1.0 and 2.5 < row["median_grip_kgf"] < 7.5, row
+    stair = policy_hold.staircase(policy, args, "sphere", steps_per_level=2)  # u = 0, then 0 and 1
+    assert len(stair["median_abs_error_per_level"]) == 2 and 0.0 <= stair["holding"] <= 1.0
