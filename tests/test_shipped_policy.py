@@ -26,7 +26,6 @@ def test_shipped_policy_follows_a_constant_trigger(tmp_path):
     profile = tmp_path / "half.csv"
     profile.write_text("0.5\n" * 60)  # 2 s at u = 0.5: 5 kgf
     result = play(POLICY, str(profile), worlds=4, obj="sphere", device="cpu", seed=3)
-    last_second = [row for row in result["grip_kgf"][-30:]]
-    per_world = sorted(sorted(w)[15] for w in zip(*last_second))  # median of each world's last second
+    per_world = sorted(sorted(w)[15] for w in zip(*result["grip_kgf"][-30:]))  # median of each world's last second
     assert per_world[-1] > 3.0, per_world  # the best world squeezes near the 5 kgf asked
     assert per_world[0] < 8.0, per_world  # and none clamps far past it

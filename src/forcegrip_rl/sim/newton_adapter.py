@@ -17,6 +17,7 @@ wrapped.
 
 from __future__ import annotations
 
+import newton
 import numpy as np
 
 __all__ = ["NEWTON_VERSION", "check_solver", "push_inertial_properties", "root_weld_equality"]
@@ -31,8 +32,6 @@ def check_solver(solver) -> None:
     """Raise a one-line RuntimeError if ``solver`` lacks a private member this module uses."""
     missing = [name for name in _PRIVATE if not hasattr(solver, name)]
     if missing:
-        import newton
-
         raise RuntimeError(
             f"newton {getattr(newton, '__version__', '?')}: SolverMuJoCo has no {', '.join(missing)} "
             f"(forcegrip_rl.sim.newton_adapter was written against newton {NEWTON_VERSION})"
