@@ -11,11 +11,17 @@ Every timing synchronizes the device before and after; GPU memory peak from torc
 Levers (off by default, each a flag) let a change be measured against the baseline in one call.
 
     python benchmarks/train_throughput.py --worlds 4096 8192 --epochs 3 [--tf32] [--fused-adam] [--bf16]
+        [--model gvs_channels=(8,16)] [--profile 25]
+
+``--model KEY=VALUE`` changes the network (a ModelConfig field, Python literal), e.g. a cheaper global
+voxel encoder; ``--profile K`` adds the K operators with the most device time in one more update
+(torch.profiler), so that the update's milliseconds can be attributed.
 """
 
 from __future__ import annotations
 
 import argparse
+import ast
 import time
 
 import torch
@@ -43,7 +49,7 @@ def bench(n: int, args) -> dict:
         torch.backends.cudnn.allow_tf32 = True
     env = make_env(EnvConfig(curriculum=args.curriculum), n, device, 0)
     env.curriculum.advance(0)
-    agent = make_agent(ModelConfig(), device)
+    agent = make_agent(ModelConfig(**args.model), device)
     ppo = PPOConfig(
         rollout_steps=args.rollout,
         update_epochs=args.update_epochs,
@@ -104,7 +110,7 @@ def bench(n: int, args) -> dict:
         "rollout": args.rollout,
         "update_epochs": args.update_epochs,
         "minibatches": args.minibatches,
-        "levers": {"tf32": args.tf32, "fused_adam": args.fused_adam, "bf16": args.bf16},
+        "levers": {"tf32": args.tf32, "fused_adam": args.fused_adam, "bf16": args.bf16, "model": args.model},
         "agent_steps_per_s": steps / epoch_s,
         "epoch_s": epoch_s,
         "split_s": mean,
@@ -113,7 +119,43 @@ def bench(n: int, args) -> dict:
         "env_only_agent_steps_per_s": steps / t_env,
         "gpu_mem_peak_gib": torch.cuda.max_memory_allocated(device) / 2**30 if device.type == "cuda" else float("nan"),
     }
+    if args.profile:
+        row["profile_update"] = profile_update(device, lambda: update(loss_module, optimizer, batch, ppo), args.profile)
     return row
+
+
+def profile_update(device, fn, top: int) -> list[dict]:
+    """The ``top`` operators of one call of ``fn`` by self device time (CPU time on a CPU run):
+    name, calls, self device ms, self CPU ms."""
+    from torch.profiler import ProfilerActivity, profile
+
+    activities = [ProfilerActivity.CPU] + ([ProfilerActivity.CUDA] if device.type == "cuda" else [])
+    sync(device)
+    with profile(activities=activities) as prof:
+        fn()
+        sync(device)
+    dev_attr = "self_device_time_total" if device.type == "cuda" else "self_cpu_time_total"
+    events = sorted(prof.key_averages(), key=lambda e: getattr(e, dev_attr, 0.0), reverse=True)
+    return [
+        {
+            "op": e.key[:80],
+            "calls": e.count,
+            "self_device_ms": round(getattr(e, dev_attr, 0.0) / 1e3, 2),
+            "self_cpu_ms": round(e.self_cpu_time_total / 1e3, 2),
+        }
+        for e in events[:top]
+    ]
+
+
+def model_overrides(items: list[str]) -> dict:
+    """``KEY=VALUE`` strings (VALUE a Python literal) as ModelConfig keyword arguments."""
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise SystemExit(f"train_throughput: --model wants KEY=VALUE, got {item!r}")
+        out[key] = ast.literal_eval(value)
+    return out
 
 
 def main(argv=None) -> int:
@@ -127,9 +169,12 @@ def main(argv=None) -> int:
     p.add_argument("--tf32", action="store_true", help="TF32 matmuls and convolutions")
     p.add_argument("--fused-adam", action="store_true", help="torch's fused Adam")
     p.add_argument("--bf16", action="store_true", help="bf16 autocast of the loss's forward passes")
+    p.add_argument("--model", action="append", default=[], metavar="KEY=VALUE", help="ModelConfig override")
+    p.add_argument("--profile", type=int, default=0, metavar="K", help="also profile one update: top K ops")
     p.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     p.add_argument("--out", default=None, help="append JSON lines here")
     args = p.parse_args(argv)
+    args.model = model_overrides(args.model)
     for n in args.worlds:
         row = bench(n, args)
         emit(row, args.out)

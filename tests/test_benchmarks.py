@@ -41,6 +41,10 @@ def test_training_loop_benchmark_accounts_for_its_epoch(tmp_path, capsys):
                 "1",
                 "--device",
                 "cpu",
+                "--model",
+                "gvs_channels=(4, 8)",
+                "--profile",
+                "5",
                 "--out",
                 str(out),
             ]
@@ -48,6 +52,10 @@ def test_training_loop_benchmark_accounts_for_its_epoch(tmp_path, capsys):
         == 0
     )
     row = json.loads(out.read_text().splitlines()[0])
+    assert row["levers"]["model"] == {"gvs_channels": [4, 8]}
+    ops = row["profile_update"]  # the update's heaviest operators, heaviest first
+    assert len(ops) == 5 and ops[0]["self_device_ms"] >= ops[-1]["self_device_ms"] > 0
+    assert any("conv3d" in op["op"] or "convolution" in op["op"] for op in ops)
     split = row["split_s"]
     assert set(split) == {"collect", "normalizer", "gae", "update"} and all(v > 0 for v in split.values())
     assert abs(row["epoch_s"] - sum(split.values())) < 1e-9
