@@ -2,17 +2,23 @@
 # The training-throughput issue's update levers, measured in one GPU call against the baseline:
 # benchmarks/train_throughput.py at N worlds (default 8192) with TF32 + fused Adam (the kept levers),
 # then the same plus bf16 autocast, then with a cheaper global-voxel encoder (half the conv channels),
-# each with a profile of one update (top 25 operators by device time). Writes $OUT/levers.jsonl and
-# $OUT/levers_log.txt.
-#   bash benchmarks/gpu_update_levers.sh [N]
+# each with a profile of one update (top 25 operators by device time). Only $OUT/levers.jsonl comes
+# back (one line per finished variant: a call cut short keeps the lines written); the log goes to
+# /tmp/levers_log.txt and its tail to stdout.
+#   bash benchmarks/gpu_update_levers.sh [N] [VARIANT ...]     (variants: base bf16 gvs8)
 set -uo pipefail
 n=${1:-8192}
+shift || true
+variants=${*:-base bf16 gvs8}
 out=${OUT:-gpu_out}
 mkdir -p "$out"
 run() { python benchmarks/train_throughput.py --worlds "$n" --epochs 2 --tf32 --fused-adam --profile 25 "$@" --out "$out/levers.jsonl"; }
-{
-  run
-  run --bf16
-  run --model "gvs_channels=(8,16)"
-} >"$out/levers_log.txt" 2>&1
-tail -c 2000 "$out/levers_log.txt"
+for v in $variants; do
+  case $v in
+    base) run ;;
+    bf16) run --bf16 ;;
+    gvs8) run --model "gvs_channels=(8,16)" ;;
+    *) echo "gpu_update_levers: unknown variant $v (base, bf16, gvs8)" >&2; exit 2 ;;
+  esac
+done >/tmp/levers_log.txt 2>&1
+tail -c 1500 /tmp/levers_log.txt
