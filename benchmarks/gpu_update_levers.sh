@@ -2,10 +2,10 @@
 # The training-throughput issue's update levers, measured in one GPU call against the baseline:
 # benchmarks/train_throughput.py at N worlds (default 8192) with TF32 + fused Adam (the kept levers),
 # then the same plus bf16 autocast, then with a cheaper global-voxel encoder (half the conv channels),
-# each with a profile of one update (top 25 operators by device time). Only $OUT/levers.jsonl comes
+# (mb2: 2 minibatches of twice the size instead of 4), each with a profile of one update (top 25 operators by device time). Only $OUT/levers.jsonl comes
 # back (one line per finished variant: a call cut short keeps the lines written); the log goes to
 # /tmp/levers_log.txt and its tail to stdout.
-#   bash benchmarks/gpu_update_levers.sh [N] [VARIANT ...]     (variants: base bf16 gvs8)
+#   bash benchmarks/gpu_update_levers.sh [N] [VARIANT ...]     (variants: base bf16 gvs8 mb2)
 set -uo pipefail
 n=${1:-8192}
 shift || true
@@ -18,7 +18,8 @@ for v in $variants; do
     base) run ;;
     bf16) run --bf16 ;;
     gvs8) run --model "gvs_channels=(8,16)" ;;
-    *) echo "gpu_update_levers: unknown variant $v (base, bf16, gvs8)" >&2; exit 2 ;;
+    mb2) run --minibatches 2 ;;
+    *) echo "gpu_update_levers: unknown variant $v (base, bf16, gvs8, mb2)" >&2; exit 2 ;;
   esac
 done >/tmp/levers_log.txt 2>&1
 tail -c 1500 /tmp/levers_log.txt
