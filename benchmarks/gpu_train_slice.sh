@@ -13,7 +13,8 @@
 # enough to ride with bundle half 2 (~47 MiB; 64 MiB per call): carry both, `cp -r .device/c1ckpt
 # /tmp/c1ckpt`, then set CKPT_IN=/tmp/c1ckpt; the pieces are joined into RUN_DIR/checkpoints first.
 # EXTRA (more --set overrides), EVAL_EPISODES (default 4096) and SQUEEZE_EPISODES (per level, default
-# 64) serve small CPU trials of this script; KEEP_CACHE=1 returns the Warp kernel cache (see the end).
+# 64) serve small CPU trials of this script; KEEP_CACHE=1 returns the Warp kernel cache (see the end),
+# CACHE_IN=FILE unpacks one before the run.
 set -uo pipefail
 secs=${1:-300}
 recipe=${RECIPE:-recipes/c1.toml}
@@ -21,6 +22,12 @@ run=${2:-/tmp/runs/$(basename "$recipe" .toml)gpu}
 out=${OUT:-gpu_out}
 mkdir -p "$out/eval"
 root=$(dirname "$run"); name=$(basename "$run")
+# CACHE_IN: a Warp kernel cache packed by an earlier KEEP_CACHE=1 call (carried in an ignored folder),
+# unpacked into $WARP_CACHE_PATH so that a fresh machine loads the compiled kernels instead of
+# compiling them (~140 s); kernels whose source changed since are compiled as usual.
+if [ -n "${CACHE_IN:-}" ] && [ -n "${WARP_CACHE_PATH:-}" ]; then
+  mkdir -p "$WARP_CACHE_PATH" && tar -C "$WARP_CACHE_PATH" -xJf "$CACHE_IN" && echo "gpu_train_slice: Warp cache from $CACHE_IN"
+fi
 if [ -n "${CKPT_IN:-}" ] && ! ls "$run"/checkpoints/epoch_*.pt >/dev/null 2>&1; then
   first=$(ls "$CKPT_IN"/epoch_*.pt.part.* 2>/dev/null | head -1)
   if [ -z "$first" ]; then echo "gpu_train_slice: no epoch_*.pt.part.* in $CKPT_IN" >&2; exit 2; fi
@@ -52,7 +59,7 @@ python -m forcegrip_rl.recipes.evaluate --checkpoint "$run" --can-squeeze --leve
 # tool's 16 MiB, so that a later fresh machine can skip the ~140 s cold compile (carry it in an
 # ignored folder and unpack it into $WARP_CACHE_PATH before the run). H100 and H200 share sm_90.
 if [ -n "${KEEP_CACHE:-}" ] && [ -n "${WARP_CACHE_PATH:-}" ] && [ -d "$WARP_CACHE_PATH" ]; then
-  tar -C "$WARP_CACHE_PATH" -cJf /tmp/warp_cache.tar.xz . && size=$(stat -c %s /tmp/warp_cache.tar.xz)
+  tar -C "$WARP_CACHE_PATH" -I 'xz -T0 -4' -cf /tmp/warp_cache.tar.xz . && size=$(stat -c %s /tmp/warp_cache.tar.xz)
   # at most 8 files come back: the Table-2 markdown (its JSON holds the same) gives way if needed
   [ "$(find "$out" -type f | wc -l)" -ge 8 ] && rm -f "$out"/eval/table2_*.md
   if [ "${size:-0}" -lt 16000000 ]; then mv /tmp/warp_cache.tar.xz "$out/"; else echo "gpu_train_slice: Warp cache is $size bytes packed: not returned" >&2; fi
