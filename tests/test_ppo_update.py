@@ -5,7 +5,7 @@ from tensordict import TensorDict
 
 from forcegrip_rl.models import ValueNormalizer
 from forcegrip_rl.recipes.config import PPOConfig
-from forcegrip_rl.recipes.ppo import adapt_lr, normalize_values
+from forcegrip_rl.recipes.ppo import adapt_lr, make_optimizer, normalize_values
 from torchrl.objectives.value import GAE
 
 
@@ -66,6 +66,33 @@ def test_adaptive_lr_moves_against_the_kl():
     for _ in range(20):
         adapt_lr(opt, 1.0, ppo)
     assert opt.param_groups[0]["lr"] == 1e-4
+
+
+def test_fused_adam_is_the_same_update_as_the_default_one():
+    """ppo.fused_adam picks torch's fused kernel; three steps on the same gradients give the same
+    weights as the default implementation (the setting changes speed, not the update)."""
+
+    class Loss(torch.nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.net = torch.nn.Linear(5, 3)
+
+    torch.manual_seed(0)
+    base = Loss()
+    weights = {}
+    for fused in (True, False):
+        module = Loss()
+        module.load_state_dict(base.state_dict())
+        opt = make_optimizer(module, PPOConfig(fused_adam=fused, lr=1e-2))
+        assert bool(opt.defaults["fused"]) is fused
+        torch.manual_seed(1)
+        for _ in range(3):
+            opt.zero_grad()
+            module.net(torch.randn(8, 5)).square().sum().backward()
+            opt.step()
+        weights[fused] = module.net.weight.detach().clone()
+    assert not torch.equal(weights[True], base.net.weight)  # the steps moved the weights
+    torch.testing.assert_close(weights[True], weights[False], rtol=1e-5, atol=1e-6)
 
 
 def test_max_minutes_stops_with_a_checkpoint_and_the_run_extends(tmp_path, capsys):

@@ -114,6 +114,9 @@ class PPOConfig:
     max_grad_norm: float = 1.0
     """Gradient-norm clip, applied to the actor's and the critic's gradients separately (so a large
     value loss cannot shrink the actor's step)."""
+    fused_adam: bool = True
+    """Adam as torch's fused kernel (the same update rule, one kernel per step instead of a loop of
+    small ones); False: torch's default (foreach) implementation."""
 
     def __post_init__(self) -> None:
         _check(self.rollout_steps >= 0, "ppo.rollout_steps must be >= 0")
@@ -177,6 +180,9 @@ class RunConfig:
     """Keep Adam's state in checkpoints. False makes them about a third of the size (weights,
     normalizers, curriculum, counters, RNG streams: small enough to commit or carry between
     machines); a resume from one restarts Adam's moments, so it is not bit-exact."""
+    tf32: bool = True
+    """TF32 tensor-core matmuls on CUDA (``torch.backends.cuda.matmul.allow_tf32``; cuDNN
+    convolutions already run in TF32 by PyTorch's default). False: full-FP32 matmuls."""
     p1_gate_episodes: int = 8
     """Can-squeeze episodes per trigger level (11 levels) evaluated when P1 ends (curricula whose
     first stage is P1 alone); r goes to ``<run>/p1_gate.json``. 0 = off."""

@@ -108,6 +108,7 @@ __all__ = [
     "gradient_step",
     "main",
     "make_loss",
+    "make_optimizer",
     "normalize_values",
     "train",
     "update",
@@ -220,6 +221,11 @@ def gradient_step(
     logs["explained_variance"] = out["explained_variance"].detach().mean()
     logs |= {k: v.detach() for k, v in norms.items()}
     return logs
+
+
+def make_optimizer(loss_module: ClipPPOLoss, ppo: PPOConfig) -> torch.optim.Adam:
+    """Adam over the loss module's parameters with ``ppo``'s rate, epsilon and implementation."""
+    return torch.optim.Adam(loss_module.parameters(), lr=ppo.lr, eps=ppo.adam_eps, fused=ppo.fused_adam or None)
 
 
 def adapt_lr(optimizer: torch.optim.Optimizer, kl: float, ppo: PPOConfig) -> float:
@@ -475,7 +481,9 @@ def _train(
     agent = make_agent(cfg.model, device, group_sizes(env.observation_spec))
     ddp.broadcast_parameters(agent)  # every rank starts from rank 0's weights
     loss_module, gae = make_loss(agent, cfg.ppo)
-    optimizer = torch.optim.Adam(loss_module.parameters(), lr=cfg.ppo.lr, eps=cfg.ppo.adam_eps)
+    if device.type == "cuda":
+        torch.backends.cuda.matmul.allow_tf32 = cfg.run.tf32
+    optimizer = make_optimizer(loss_module, cfg.ppo)
     scheduler = make_lr_scheduler(optimizer, cfg.ppo, cfg.run.epochs)
     agent_steps = 0
     if point is not None:
