@@ -5,14 +5,16 @@
 # (mb2: 2 minibatches of twice the size instead of 4), each with a profile of one update (top 25 operators by device time). Only $OUT/levers.jsonl comes
 # back (one line per finished variant: a call cut short keeps the lines written); the log goes to
 # /tmp/levers_log.txt and its tail to stdout.
-#   [EPOCHS=2] bash benchmarks/gpu_update_levers.sh [N] [VARIANT ...]     (variants: base bf16 gvs8 mb2)
+# SYNTH=1 times the update alone on synthetic rollouts (train_throughput.py --synthetic: no env, so
+# nothing to compile; for a fresh machine with little device time left).
+#   [EPOCHS=2] [SYNTH=1] bash benchmarks/gpu_update_levers.sh [N] [VARIANT ...]     (variants: base bf16 gvs8 mb2)
 set -uo pipefail
 n=${1:-8192}
 shift || true
 variants=${*:-base bf16 gvs8}
 out=${OUT:-gpu_out}
 mkdir -p "$out"
-run() { python benchmarks/train_throughput.py --worlds "$n" --epochs "${EPOCHS:-2}" --tf32 --fused-adam --profile 25 "$@" --out "$out/levers.jsonl"; }
+run() { python benchmarks/train_throughput.py ${SYNTH:+--synthetic} --worlds "$n" --epochs "${EPOCHS:-2}" --tf32 --fused-adam --profile 25 "$@" --out "$out/levers.jsonl"; }
 for v in $variants; do
   case $v in
     base) run ;;

@@ -13,7 +13,8 @@ Levers (off by default, each a flag) let a change be measured against the baseli
     python benchmarks/train_throughput.py --worlds 4096 8192 --epochs 3 [--tf32] [--fused-adam] [--bf16]
         [--model gvs_channels=(8,16)] [--profile 25]
 
-``--model KEY=VALUE`` changes the network (a ModelConfig field, Python literal), e.g. a cheaper global
+``--synthetic`` times normalizer, GAE and update alone on synthetic rollouts of the same keys and
+shapes (no env: nothing to compile, seconds on a fresh GPU machine). ``--model KEY=VALUE`` changes the network (a ModelConfig field, Python literal), e.g. a cheaper global
 voxel encoder; ``--profile K`` adds the K operators with the most device time in one more update
 (torch.profiler), so that the update's milliseconds can be attributed.
 """
@@ -47,8 +48,6 @@ def bench(n: int, args) -> dict:
     if args.tf32:
         torch.backends.cuda.matmul.allow_tf32 = True
         torch.backends.cudnn.allow_tf32 = True
-    env = make_env(EnvConfig(curriculum=args.curriculum), n, device, 0)
-    env.curriculum.advance(0)
     agent = make_agent(ModelConfig(**args.model), device)
     ppo = PPOConfig(
         rollout_steps=args.rollout,
@@ -67,6 +66,10 @@ def bench(n: int, args) -> dict:
         loss_module.forward = autocast_forward
     if device.type == "cuda":
         torch.cuda.reset_peak_memory_stats(device)
+    if args.synthetic:
+        return bench_update_alone(n, args, agent, loss_module, optimizer, gae, ppo)
+    env = make_env(EnvConfig(curriculum=args.curriculum), n, device, 0)
+    env.curriculum.advance(0)
     td = env.reset()
     epochs = []
     batch = None
@@ -124,6 +127,71 @@ def bench(n: int, args) -> dict:
     return row
 
 
+def synthetic_rollout(agent, n: int, steps: int, device):
+    """An (n, steps) batch with the keys and shapes :func:`forcegrip_rl.recipes.ppo.collect` stores,
+    without physics: uniform observations, the agent's own sampled actions, log-probabilities and
+    values, unit-normal rewards and 1 % of decisions ending an episode."""
+    from tensordict import TensorDict
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from forcegrip_rl.layout import GROUP_SIZES
+
+    shape = (n, steps)
+    obs = {name: torch.rand(*shape, size, device=device) for name, size in GROUP_SIZES.items()}
+    obs["gvs"] = (torch.rand(*shape, 9, 5, 10, device=device) < 0.1).float()  # occupancies
+    obs["lvs"] = (torch.rand(*shape, 2160, device=device) < 0.1).float()
+    td = TensorDict({"obs": obs}, batch_size=shape, device=device)
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        agent.policy(td)
+        agent.critic(td)
+    done = torch.rand(*shape, 1, device=device) < 0.01
+    td["next"] = TensorDict(
+        {
+            "reward": torch.randn(*shape, 1, device=device),
+            "done": done,
+            "terminated": done,
+            "truncated": torch.zeros_like(done),
+            "state_value": td["state_value"].roll(-1, dims=1),
+        },
+        batch_size=shape,
+    )
+    return td.exclude("loc", "scale")
+
+
+def bench_update_alone(n: int, args, agent, loss_module, optimizer, gae, ppo) -> dict:
+    """``--synthetic``: normalizer, GAE and update on :func:`synthetic_rollout` batches (no env, so
+    no physics to compile): the update's share of an epoch, its levers and its profile."""
+    from forcegrip_rl.recipes.ppo import normalize_values, update
+
+    device = torch.device(args.device)
+    epochs = []
+    for e in range(args.epochs + 1):
+        batch = synthetic_rollout(agent, n, args.rollout, device)
+        parts = {}
+        parts["normalizer"], _ = timed(device, agent.normalizer.update, batch)
+        with torch.no_grad():
+            parts["gae"], _ = timed(device, normalize_values, agent, batch, gae)
+        parts["update"], _ = timed(device, update, loss_module, optimizer, batch, ppo)
+        if e > 0:
+            epochs.append(parts)
+    mean = {k: sum(p[k] for p in epochs) / len(epochs) for k in epochs[0]}
+    row = {
+        "mode": "update_alone",
+        "worlds": n,
+        "device": torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu",
+        "rollout": args.rollout,
+        "update_epochs": args.update_epochs,
+        "minibatches": args.minibatches,
+        "levers": {"tf32": args.tf32, "fused_adam": args.fused_adam, "bf16": args.bf16, "model": args.model},
+        "split_s": mean,
+        "update_samples_per_s": n * args.rollout * args.update_epochs / mean["update"],
+        "gpu_mem_peak_gib": torch.cuda.max_memory_allocated(device) / 2**30 if device.type == "cuda" else float("nan"),
+    }
+    if args.profile:
+        row["profile_update"] = profile_update(device, lambda: update(loss_module, optimizer, batch, ppo), args.profile)
+    return row
+
+
 def profile_update(device, fn, top: int) -> list[dict]:
     """The ``top`` operators of one call of ``fn`` by self device time (CPU time on a CPU run):
     name, calls, self device ms, self CPU ms."""
@@ -171,6 +239,9 @@ def main(argv=None) -> int:
     p.add_argument("--bf16", action="store_true", help="bf16 autocast of the loss's forward passes")
     p.add_argument("--model", action="append", default=[], metavar="KEY=VALUE", help="ModelConfig override")
     p.add_argument("--profile", type=int, default=0, metavar="K", help="also profile one update: top K ops")
+    p.add_argument(
+        "--synthetic", action="store_true", help="the update alone on synthetic rollouts (no env, no physics compile)"
+    )
     p.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     p.add_argument("--out", default=None, help="append JSON lines here")
     args = p.parse_args(argv)

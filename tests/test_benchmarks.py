@@ -3,6 +3,8 @@
 import sys
 from pathlib import Path
 
+import torch
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
 import throughput  # benchmarks/ is not a package
@@ -61,6 +63,30 @@ def test_training_loop_benchmark_accounts_for_its_epoch(tmp_path, capsys):
     assert abs(row["epoch_s"] - sum(split.values())) < 1e-9
     assert row["agent_steps_per_s"] == 2 * 3 / row["epoch_s"]
     assert row["env_only_s"] > 0 and row["inference_only_s"] > 0
+
+
+def test_update_alone_runs_on_a_synthetic_rollout_with_collects_keys(tmp_path):
+    """train_throughput --synthetic: the update on a physics-free batch holding every key collect()
+    stores that the loss and GAE read, so its timing is the real update's."""
+    import json
+
+    import train_throughput
+
+    from forcegrip_rl.models import make_agent
+    from forcegrip_rl.recipes.ppo import ROLLOUT_KEYS
+
+    batch = train_throughput.synthetic_rollout(make_agent(), 3, 4, torch.device("cpu"))
+    needed = [
+        k for k in ROLLOUT_KEYS if k not in (("next", "stats"), ("next", "episode_reward"), ("next", "step_count"))
+    ]
+    assert all(k in batch.keys(True) for k in needed) and batch.batch_size == (3, 4)
+    assert batch["next", "done"].dtype == torch.bool and 0.0 <= batch["obs", "gvs"].max() <= 1.0
+    out = tmp_path / "u.jsonl"
+    argv = ["--synthetic", "--worlds", "3", "--rollout", "4", "--epochs", "1", "--update-epochs", "1"]
+    assert train_throughput.main([*argv, "--minibatches", "2", "--device", "cpu", "--out", str(out)]) == 0
+    row = json.loads(out.read_text())
+    assert row["mode"] == "update_alone" and set(row["split_s"]) == {"normalizer", "gae", "update"}
+    assert row["update_samples_per_s"] == 3 * 4 * 1 / row["split_s"]["update"]
 
 
 def test_policy_hold_protocols_on_the_shipped_policy():

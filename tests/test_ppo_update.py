@@ -2,11 +2,11 @@
 
 import torch
 from tensordict import TensorDict
+from torchrl.objectives.value import GAE
 
 from forcegrip_rl.models import ValueNormalizer
 from forcegrip_rl.recipes.config import PPOConfig
 from forcegrip_rl.recipes.ppo import adapt_lr, make_optimizer, normalize_values
-from torchrl.objectives.value import GAE
 
 
 class _Agent:
@@ -162,7 +162,6 @@ def test_p1_gate_evaluates_the_can_squeeze_when_p1_ends(tmp_path):
 
 def test_slim_checkpoints_resume_without_optimizer_state(tmp_path, capsys):
     import torch
-
     from test_ppo_recipe import smoke_config
 
     from forcegrip_rl.recipes import ppo

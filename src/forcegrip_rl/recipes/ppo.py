@@ -338,7 +338,9 @@ def _resume_check(point: ResumePoint, cfg: RecipeConfig, world_size: int) -> Rec
     settings a run keeps (network, curriculum, seed) and the world size."""
     run_dir = point.run_dir
     cfg = dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, root=str(run_dir.parent), name=run_dir.name))
-    conflicts = resume_conflicts(config_from_dict(point.checkpoint["config"], notify_deprecated=False), cfg, point.epoch)
+    conflicts = resume_conflicts(
+        config_from_dict(point.checkpoint["config"], notify_deprecated=False), cfg, point.epoch
+    )
     if conflicts:
         raise ConfigError(
             f"cannot resume {run_dir} with changed {', '.join(conflicts)}: a run keeps its network, "
@@ -378,8 +380,10 @@ def _load_state(point: ResumePoint, agent, optimizer, scheduler, curriculum, env
         group["eps"] = cfg.ppo.adam_eps
     rng = ckpt["rng"]
     if not set_rng_state(rng[rank] if isinstance(rng, list) else rng, env):
-        notice(f"{Path(ckpt['path']).name} was saved on another device type: the env's random stream "
-               "restarts from a seed derived from the saved one (the run goes on, not bit-exact)")
+        notice(
+            f"{Path(ckpt['path']).name} was saved on another device type: the env's random stream "
+            "restarts from a seed derived from the saved one (the run goes on, not bit-exact)"
+        )
 
 
 def train(
