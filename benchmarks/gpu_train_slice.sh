@@ -25,8 +25,12 @@ root=$(dirname "$run"); name=$(basename "$run")
 # CACHE_IN: a Warp kernel cache packed by an earlier KEEP_CACHE=1 call (carried in an ignored folder),
 # unpacked into $WARP_CACHE_PATH so that a fresh machine loads the compiled kernels instead of
 # compiling them (~140 s); kernels whose source changed since are compiled as usual.
-if [ -n "${CACHE_IN:-}" ] && [ -n "${WARP_CACHE_PATH:-}" ]; then
-  mkdir -p "$WARP_CACHE_PATH" && tar -C "$WARP_CACHE_PATH" -xJf "$CACHE_IN" && echo "gpu_train_slice: Warp cache from $CACHE_IN"
+if [ -n "${CACHE_IN:-}" ]; then
+  if [ -z "${WARP_CACHE_PATH:-}" ]; then
+    echo "gpu_train_slice: CACHE_IN is set but WARP_CACHE_PATH is not: the cache is not used" >&2
+  else
+    mkdir -p "$WARP_CACHE_PATH" && tar -C "$WARP_CACHE_PATH" -xJf "$CACHE_IN" && echo "gpu_train_slice: Warp cache from $CACHE_IN"
+  fi
 fi
 if [ -n "${CKPT_IN:-}" ] && ! ls "$run"/checkpoints/epoch_*.pt >/dev/null 2>&1; then
   first=$(ls "$CKPT_IN"/epoch_*.pt.part.* 2>/dev/null | head -1)
@@ -59,9 +63,17 @@ python -m forcegrip_rl.recipes.evaluate --checkpoint "$run" --can-squeeze --leve
 # tool's 16 MiB, so that a later fresh machine can skip the ~140 s cold compile (carry it in an
 # ignored folder and unpack it into $WARP_CACHE_PATH before the run). H100 and H200 share sm_90.
 if [ -n "${KEEP_CACHE:-}" ] && [ -n "${WARP_CACHE_PATH:-}" ] && [ -d "$WARP_CACHE_PATH" ]; then
-  tar -C "$WARP_CACHE_PATH" -I 'xz -T0 -4' -cf /tmp/warp_cache.tar.xz . && size=$(stat -c %s /tmp/warp_cache.tar.xz)
-  # at most 8 files come back: the Table-2 markdown (its JSON holds the same) gives way if needed
-  [ "$(find "$out" -type f | wc -l)" -ge 8 ] && rm -f "$out"/eval/table2_*.md
-  if [ "${size:-0}" -lt 16000000 ]; then mv /tmp/warp_cache.tar.xz "$out/"; else echo "gpu_train_slice: Warp cache is $size bytes packed: not returned" >&2; fi
+  if tar -C "$WARP_CACHE_PATH" -I 'xz -T0 -4' -cf /tmp/warp_cache.tar.xz .; then
+    size=$(stat -c %s /tmp/warp_cache.tar.xz)
+    if [ "$size" -lt 16000000 ]; then
+      # at most 8 files come back: the Table-2 markdown (its JSON holds the same) gives way if needed
+      [ "$(find "$out" -type f | wc -l)" -ge 8 ] && rm -f "$out"/eval/table2_*.md
+      mv /tmp/warp_cache.tar.xz "$out/"
+    else
+      echo "gpu_train_slice: Warp cache is $size bytes packed: not returned" >&2
+    fi
+  else
+    echo "gpu_train_slice: packing the Warp cache failed: not returned" >&2
+  fi
 fi
 ls "$out" "$out/eval"

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import ast
+import dataclasses
 import time
 
 import torch
@@ -42,7 +43,7 @@ def bench(n: int, args) -> dict:
     from forcegrip_rl.envs import EnvConfig, make_env
     from forcegrip_rl.models import make_agent
     from forcegrip_rl.recipes.config import ModelConfig, PPOConfig
-    from forcegrip_rl.recipes.ppo import collect, make_loss, normalize_values, update
+    from forcegrip_rl.recipes.ppo import collect, make_loss, make_optimizer, normalize_values, update
 
     device = torch.device(args.device)
     if args.tf32:
@@ -55,7 +56,7 @@ def bench(n: int, args) -> dict:
         num_minibatches=args.minibatches,
     )
     loss_module, gae = make_loss(agent, ppo)
-    optimizer = torch.optim.Adam(loss_module.parameters(), lr=ppo.lr, eps=ppo.adam_eps, fused=args.fused_adam or None)
+    optimizer = make_optimizer(loss_module, dataclasses.replace(ppo, fused_adam=args.fused_adam))
     if args.bf16:  # autocast the loss's forward passes (the backward follows the forward's dtypes)
         forward = loss_module.forward
 
@@ -114,6 +115,7 @@ def bench(n: int, args) -> dict:
         "update_epochs": args.update_epochs,
         "minibatches": args.minibatches,
         "levers": {"tf32": args.tf32, "fused_adam": args.fused_adam, "bf16": args.bf16, "model": args.model},
+        "parameters": sum(p.numel() for p in agent.parameters()),
         "agent_steps_per_s": steps / epoch_s,
         "epoch_s": epoch_s,
         "split_s": mean,
@@ -141,9 +143,8 @@ def synthetic_rollout(agent, n: int, steps: int, device):
     obs["gvs"] = (torch.rand(*shape, 9, 5, 10, device=device) < 0.1).float()  # occupancies
     obs["lvs"] = (torch.rand(*shape, 2160, device=device) < 0.1).float()
     td = TensorDict({"obs": obs}, batch_size=shape, device=device)
-    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
-        agent.policy(td)
-        agent.critic(td)
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):  # one decision at a time, as collect()
+        td = torch.stack([agent.critic(agent.policy(td[:, t])) for t in range(steps)], dim=1)
     done = torch.rand(*shape, 1, device=device) < 0.01
     td["next"] = TensorDict(
         {
@@ -164,14 +165,18 @@ def bench_update_alone(n: int, args, agent, loss_module, optimizer, gae, ppo) ->
     from forcegrip_rl.recipes.ppo import normalize_values, update
 
     device = torch.device(args.device)
-    epochs = []
+    epochs, peak = [], 0.0
     for e in range(args.epochs + 1):
         batch = synthetic_rollout(agent, n, args.rollout, device)
+        if device.type == "cuda":  # the peak of the update's epoch, not of making the batch
+            torch.cuda.reset_peak_memory_stats(device)
         parts = {}
         parts["normalizer"], _ = timed(device, agent.normalizer.update, batch)
         with torch.no_grad():
             parts["gae"], _ = timed(device, normalize_values, agent, batch, gae)
         parts["update"], _ = timed(device, update, loss_module, optimizer, batch, ppo)
+        if device.type == "cuda":
+            peak = max(peak, torch.cuda.max_memory_allocated(device) / 2**30)
         if e > 0:
             epochs.append(parts)
     mean = {k: sum(p[k] for p in epochs) / len(epochs) for k in epochs[0]}
@@ -183,9 +188,10 @@ def bench_update_alone(n: int, args, agent, loss_module, optimizer, gae, ppo) ->
         "update_epochs": args.update_epochs,
         "minibatches": args.minibatches,
         "levers": {"tf32": args.tf32, "fused_adam": args.fused_adam, "bf16": args.bf16, "model": args.model},
+        "parameters": sum(p.numel() for p in agent.parameters()),
         "split_s": mean,
         "update_samples_per_s": n * args.rollout * args.update_epochs / mean["update"],
-        "gpu_mem_peak_gib": torch.cuda.max_memory_allocated(device) / 2**30 if device.type == "cuda" else float("nan"),
+        "gpu_mem_peak_gib": peak if device.type == "cuda" else float("nan"),
     }
     if args.profile:
         row["profile_update"] = profile_update(device, lambda: update(loss_module, optimizer, batch, ppo), args.profile)
@@ -193,8 +199,10 @@ def bench_update_alone(n: int, args, agent, loss_module, optimizer, gae, ppo) ->
 
 
 def profile_update(device, fn, top: int) -> list[dict]:
-    """The ``top`` operators of one call of ``fn`` by self device time (CPU time on a CPU run):
-    name, calls, self device ms, self CPU ms."""
+    """The ``top`` operators of one call of ``fn`` by self device time (CPU time on a CPU run, as
+    ``clock`` says): name, calls, self ms on that clock, self CPU ms. On CUDA the list holds both
+    operators and the kernels they launch, so the same time can appear twice (an ``aten::`` row and
+    its kernel's row): read it as a ranking, not a sum."""
     from torch.profiler import ProfilerActivity, profile
 
     activities = [ProfilerActivity.CPU] + ([ProfilerActivity.CUDA] if device.type == "cuda" else [])
@@ -208,7 +216,8 @@ def profile_update(device, fn, top: int) -> list[dict]:
         {
             "op": e.key[:80],
             "calls": e.count,
-            "self_device_ms": round(getattr(e, dev_attr, 0.0) / 1e3, 2),
+            "clock": "device" if device.type == "cuda" else "cpu",
+            "self_ms": round(getattr(e, dev_attr, 0.0) / 1e3, 2),
             "self_cpu_ms": round(e.self_cpu_time_total / 1e3, 2),
         }
         for e in events[:top]
@@ -222,7 +231,10 @@ def model_overrides(items: list[str]) -> dict:
         key, sep, value = item.partition("=")
         if not sep:
             raise SystemExit(f"train_throughput: --model wants KEY=VALUE, got {item!r}")
-        out[key] = ast.literal_eval(value)
+        try:
+            out[key] = ast.literal_eval(value)
+        except (ValueError, SyntaxError):  # a bare word, e.g. activation=relu
+            out[key] = value
     return out
 
 

@@ -54,9 +54,17 @@ def test_training_loop_benchmark_accounts_for_its_epoch(tmp_path, capsys):
         == 0
     )
     row = json.loads(out.read_text().splitlines()[0])
-    assert row["levers"]["model"] == {"gvs_channels": [4, 8]}
+    from forcegrip_rl.models import make_agent
+    from forcegrip_rl.recipes.config import ModelConfig
+
+    small = make_agent(ModelConfig(gvs_channels=(4, 8)))  # the network --model asked for was the one timed
+    assert (
+        row["parameters"]
+        == sum(p.numel() for p in small.parameters())
+        < sum(p.numel() for p in make_agent().parameters())
+    )
     ops = row["profile_update"]  # the update's heaviest operators, heaviest first
-    assert len(ops) == 5 and ops[0]["self_device_ms"] >= ops[-1]["self_device_ms"] > 0
+    assert len(ops) == 5 and ops[0]["self_ms"] >= ops[-1]["self_ms"] > 0 and ops[0]["clock"] == "cpu"
     assert any("conv3d" in op["op"] or "convolution" in op["op"] for op in ops)
     split = row["split_s"]
     assert set(split) == {"collect", "normalizer", "gae", "update"} and all(v > 0 for v in split.values())
@@ -65,28 +73,33 @@ def test_training_loop_benchmark_accounts_for_its_epoch(tmp_path, capsys):
     assert row["env_only_s"] > 0 and row["inference_only_s"] > 0
 
 
-def test_update_alone_runs_on_a_synthetic_rollout_with_collects_keys(tmp_path):
-    """train_throughput --synthetic: the update on a physics-free batch holding every key collect()
-    stores that the loss and GAE read, so its timing is the real update's."""
+def test_update_alone_runs_on_a_synthetic_rollout_shaped_like_collects(tmp_path):
+    """train_throughput --synthetic: the update on a physics-free batch with the keys, shapes and
+    dtypes of a real collect() batch (those the loss and GAE read), so its timing is the update's."""
     import json
 
     import train_throughput
 
+    from forcegrip_rl.envs import EnvConfig, make_env
     from forcegrip_rl.models import make_agent
-    from forcegrip_rl.recipes.ppo import ROLLOUT_KEYS
+    from forcegrip_rl.recipes.ppo import collect
 
-    batch = train_throughput.synthetic_rollout(make_agent(), 3, 4, torch.device("cpu"))
-    needed = [
-        k for k in ROLLOUT_KEYS if k not in (("next", "stats"), ("next", "episode_reward"), ("next", "step_count"))
-    ]
-    assert all(k in batch.keys(True) for k in needed) and batch.batch_size == (3, 4)
-    assert batch["next", "done"].dtype == torch.bool and 0.0 <= batch["obs", "gvs"].max() <= 1.0
+    agent = make_agent()
+    env = make_env(EnvConfig(curriculum="C1"), 2, "cpu", 0)
+    real, _ = collect(env, agent, env.reset(), 3)
+    env.close()
+    fake = train_throughput.synthetic_rollout(agent, 2, 3, torch.device("cpu"))
+    bookkeeping = {("next", "stats"), ("next", "episode_reward"), ("next", "step_count")}
+    keys = [k for k in real.keys(True, True) if not any(k[: len(b)] == b for b in bookkeeping if isinstance(k, tuple))]
+    for k in keys:
+        assert k in fake.keys(True, True), k
+        assert (fake[k].shape, fake[k].dtype) == (real[k].shape, real[k].dtype), k
     out = tmp_path / "u.jsonl"
     argv = ["--synthetic", "--worlds", "3", "--rollout", "4", "--epochs", "1", "--update-epochs", "1"]
     assert train_throughput.main([*argv, "--minibatches", "2", "--device", "cpu", "--out", str(out)]) == 0
     row = json.loads(out.read_text())
     assert row["mode"] == "update_alone" and set(row["split_s"]) == {"normalizer", "gae", "update"}
-    assert row["update_samples_per_s"] == 3 * 4 * 1 / row["split_s"]["update"]
+    assert all(v > 0 for v in row["split_s"].values())
 
 
 def test_policy_hold_protocols_on_the_shipped_policy():

@@ -178,3 +178,21 @@ def test_slim_checkpoints_resume_without_optimizer_state(tmp_path, capsys):
     assert ppo.main(["--resume", str(run_dir), "--set", "run.epochs=2"]) == 0
     assert "no optimizer state" in capsys.readouterr().err
     assert load_checkpoint(run_dir)["epoch"] == 2
+
+
+def test_a_resume_takes_the_adam_implementation_of_its_config(tmp_path):
+    """Adam's saved param groups carry their implementation flag; a resume with
+    ``ppo.fused_adam`` changed runs (and saves) the implementation its config asks for."""
+    from test_ppo_recipe import smoke_config
+
+    from forcegrip_rl.recipes import ppo
+    from forcegrip_rl.runs import load_checkpoint
+
+    cfg = smoke_config(tmp_path, "run.epochs=1", "ppo.fused_adam=true")
+    ppo.train(cfg)
+    run_dir = tmp_path / cfg.run.name
+    assert load_checkpoint(run_dir)["optimizer"]["param_groups"][0]["fused"] is True
+    assert ppo.main(["--resume", str(run_dir), "--set", "run.epochs=2", "--set", "ppo.fused_adam=false"]) == 0
+    ckpt = load_checkpoint(run_dir)
+    assert ckpt["epoch"] == 2 and not ckpt["optimizer"]["param_groups"][0]["fused"]
+    assert ckpt["optimizer"]["state"]  # Adam's moments came through the switch

@@ -116,7 +116,8 @@ class PPOConfig:
     value loss cannot shrink the actor's step)."""
     fused_adam: bool = True
     """Adam as torch's fused kernel (the same update rule, one kernel per step instead of a loop of
-    small ones); False: torch's default (foreach) implementation."""
+    small ones); False: torch's default implementation (foreach on CUDA, a per-tensor loop on the
+    CPU). A resume takes this setting, whatever the checkpoint's Adam ran."""
 
     def __post_init__(self) -> None:
         _check(self.rollout_steps >= 0, "ppo.rollout_steps must be >= 0")
@@ -182,7 +183,9 @@ class RunConfig:
     machines); a resume from one restarts Adam's moments, so it is not bit-exact."""
     tf32: bool = True
     """TF32 tensor-core matmuls on CUDA (``torch.backends.cuda.matmul.allow_tf32``; cuDNN
-    convolutions already run in TF32 by PyTorch's default). False: full-FP32 matmuls."""
+    convolutions already run in TF32 by PyTorch's default). False: full-FP32 matmuls. Set for the
+    whole process (the in-training P1 gate evaluates with it too); a run resumed from a checkpoint
+    saved before this setting existed takes the default, so it switches to TF32 matmuls."""
     p1_gate_episodes: int = 8
     """Can-squeeze episodes per trigger level (11 levels) evaluated when P1 ends (curricula whose
     first stage is P1 alone); r goes to ``<run>/p1_gate.json``. 0 = off."""

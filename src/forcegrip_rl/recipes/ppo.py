@@ -228,6 +228,14 @@ def make_optimizer(loss_module: ClipPPOLoss, ppo: PPOConfig) -> torch.optim.Adam
     return torch.optim.Adam(loss_module.parameters(), lr=ppo.lr, eps=ppo.adam_eps, fused=ppo.fused_adam or None)
 
 
+def with_adam_implementation(state: dict, fused: bool) -> dict:
+    """Adam's saved ``state`` with its param groups set to the implementation ``fused`` asks for
+    (``load_state_dict`` keeps the saved groups' flags over the new optimizer's and places the
+    step counters by them), the moments untouched."""
+    groups = [{**g, "fused": fused or None, "foreach": None} for g in state["param_groups"]]
+    return {**state, "param_groups": groups}
+
+
 def adapt_lr(optimizer: torch.optim.Optimizer, kl: float, ppo: PPOConfig) -> float:
     """The adaptive rule of ``ppo.lr_schedule = "adaptive"`` after one gradient step of KL ``kl``:
     divide the rate by 1.5 above 2 x ``desired_kl``, multiply by 1.5 below half of it, keep it in
@@ -357,13 +365,13 @@ def _resume_check(point: ResumePoint, cfg: RecipeConfig, world_size: int) -> Rec
 def _load_state(point: ResumePoint, agent, optimizer, scheduler, curriculum, env, cfg: RecipeConfig, rank: int):
     """Load the checkpoint into the freshly built objects. ``ppo.lr``, ``ppo.adam_eps`` and the lr
     schedule of ``cfg`` apply from the resume epoch on (the optimizer's state alone would bring
-    back the old ones; unchanged, they give the same values); the adaptive schedule keeps the rate
-    it had reached (clamped to ``ppo.lr_min`` .. ``ppo.lr_max``)."""
+    back the old ones; unchanged, they give the same values), and so does ``ppo.fused_adam``; the
+    adaptive schedule keeps the rate it had reached (clamped to ``ppo.lr_min`` .. ``ppo.lr_max``)."""
     ckpt = point.checkpoint
     try:
         agent.load_state_dict(ckpt["model"])
         if "optimizer" in ckpt:
-            optimizer.load_state_dict(ckpt["optimizer"])
+            optimizer.load_state_dict(with_adam_implementation(ckpt["optimizer"], cfg.ppo.fused_adam))
         else:  # a slim checkpoint: the lr is set below, Adam's moments start afresh
             notice(f"{Path(ckpt['path']).name} holds no optimizer state: Adam's moments start afresh")
         scheduler.load_state_dict(ckpt["lr_scheduler"])
