@@ -209,7 +209,9 @@ def test_live_viewer_object_menu_rebuilds_the_world(live):
     v, page = live.viewer, live.page
     page.get_by_label("object", exact=True).click()
     page.get_by_role("option", name="can", exact=True).click()
-    _wait(lambda: v.obj == "can", 60, "the can world")
+    _wait(
+        lambda: v.obj == "can", 180, "the can world"
+    )  # a new simulator: about 20 s alone, minutes on a loaded 2-core machine
     sim = v.sim
     assert int(sim.object_type[0]) == 2 and torch.allclose(sim.object_size[0], torch.tensor(CAN_SIZE))
 
