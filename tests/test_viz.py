@@ -211,7 +211,7 @@ def test_live_viewer_object_menu_rebuilds_the_world(live):
     page.get_by_role("option", name="can", exact=True).click()
     _wait(
         lambda: v.obj == "can", 180, "the can world"
-    )  # a new simulator: about 20 s alone, minutes on a loaded 2-core machine
+    )  # a new simulator; over 60 s once seen on 2 shared cores
     sim = v.sim
     assert int(sim.object_type[0]) == 2 and torch.allclose(sim.object_size[0], torch.tensor(CAN_SIZE))
 
