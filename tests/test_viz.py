@@ -209,9 +209,8 @@ def test_live_viewer_object_menu_rebuilds_the_world(live):
     v, page = live.viewer, live.page
     page.get_by_label("object", exact=True).click()
     page.get_by_role("option", name="can", exact=True).click()
-    _wait(
-        lambda: v.obj == "can", 180, "the can world"
-    )  # a new simulator; over 60 s once seen on 2 shared cores
+    # a new simulator: over 60 s was once seen on 2 shared cores
+    _wait(lambda: v.obj == "can", 180, "the can world")
     sim = v.sim
     assert int(sim.object_type[0]) == 2 and torch.allclose(sim.object_size[0], torch.tensor(CAN_SIZE))
 
