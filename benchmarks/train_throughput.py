@@ -108,14 +108,7 @@ def bench(n: int, args) -> dict:
 
     t_inf, _ = timed(device, inference_only)
     row = {
-        "mode": "train",
-        "worlds": n,
-        "device": torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu",
-        "rollout": args.rollout,
-        "update_epochs": args.update_epochs,
-        "minibatches": args.minibatches,
-        "levers": {"tf32": args.tf32, "fused_adam": args.fused_adam, "bf16": args.bf16, "model": args.model},
-        "parameters": sum(p.numel() for p in agent.parameters()),
+        **row_header("train", n, args, agent),
         "agent_steps_per_s": steps / epoch_s,
         "epoch_s": epoch_s,
         "split_s": mean,
@@ -127,6 +120,21 @@ def bench(n: int, args) -> dict:
     if args.profile:
         row["profile_update"] = profile_update(device, lambda: update(loss_module, optimizer, batch, ppo), args.profile)
     return row
+
+
+def row_header(mode: str, n: int, args, agent) -> dict:
+    """What a result row says of its run: mode, N, card, batch geometry, levers, parameter count."""
+    device = torch.device(args.device)
+    return {
+        "mode": mode,
+        "worlds": n,
+        "device": torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu",
+        "rollout": args.rollout,
+        "update_epochs": args.update_epochs,
+        "minibatches": args.minibatches,
+        "levers": {"tf32": args.tf32, "fused_adam": args.fused_adam, "bf16": args.bf16, "model": args.model},
+        "parameters": sum(p.numel() for p in agent.parameters()),
+    }
 
 
 def synthetic_rollout(agent, n: int, steps: int, device):
@@ -181,14 +189,7 @@ def bench_update_alone(n: int, args, agent, loss_module, optimizer, gae, ppo) ->
             epochs.append(parts)
     mean = {k: sum(p[k] for p in epochs) / len(epochs) for k in epochs[0]}
     row = {
-        "mode": "update_alone",
-        "worlds": n,
-        "device": torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu",
-        "rollout": args.rollout,
-        "update_epochs": args.update_epochs,
-        "minibatches": args.minibatches,
-        "levers": {"tf32": args.tf32, "fused_adam": args.fused_adam, "bf16": args.bf16, "model": args.model},
-        "parameters": sum(p.numel() for p in agent.parameters()),
+        **row_header("update_alone", n, args, agent),
         "split_s": mean,
         "update_samples_per_s": n * args.rollout * args.update_epochs / mean["update"],
         "gpu_mem_peak_gib": peak if device.type == "cuda" else float("nan"),
