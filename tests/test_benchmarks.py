@@ -46,7 +46,7 @@ def test_training_loop_benchmark_accounts_for_its_epoch(tmp_path, capsys):
                 "--model",
                 "gvs_channels=(4, 8)",
                 "--profile",
-                "5",
+                "500",
                 "--out",
                 str(out),
             ]
@@ -63,9 +63,10 @@ def test_training_loop_benchmark_accounts_for_its_epoch(tmp_path, capsys):
         == sum(p.numel() for p in small.parameters())
         < sum(p.numel() for p in make_agent().parameters())
     )
-    ops = row["profile_update"]  # the update's heaviest operators, heaviest first
-    assert len(ops) == 5 and ops[0]["self_ms"] >= ops[-1]["self_ms"] > 0 and ops[0]["clock"] == "cpu"
-    assert any("conv3d" in op["op"] or "convolution" in op["op"] for op in ops)
+    ops = row["profile_update"]  # the update's operators, heaviest first (all of them: K is large)
+    times = [op["self_ms"] for op in ops]
+    assert 10 < len(ops) <= 500 and times == sorted(times, reverse=True) and ops[0]["clock"] == "cpu"
+    assert any("convolution_backward" in op["op"] and op["calls"] > 0 for op in ops)  # the global-voxel conv's
     split = row["split_s"]
     assert set(split) == {"collect", "normalizer", "gae", "update"} and all(v > 0 for v in split.values())
     assert abs(row["epoch_s"] - sum(split.values())) < 1e-9
