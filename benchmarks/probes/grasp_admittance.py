@@ -46,8 +46,12 @@ for t in range(T):
         shift_tot += move
     k = (t - hs) // 30 - 1
     cmd = torch.full((W,), 0.0 if k < 0 else 10.0 * min(k, 10) / 10)
-    if mode == "fist":
+    if mode in ("fist", "thumb_last"):
         a = ctrl.act(sim, cmd)
+        if mode == "thumb_last":  # the thumb waits until three fingers touch
+            f = sim.contact_force.norm(dim=-1) / 9.81
+            touching = torch.stack([f[:, c].sum(1) for c in ((7, 8, 9), (10, 11, 12), (13, 14, 15), (16, 17, 18))], 1) > 0.1
+            a[:, :5] *= (touching.sum(1) >= 3).float()[:, None]
     else:
         c = torch.where(sim.held, hold_kgf, cmd.clamp_min(0.5))
         f = sim.contact_force.norm(dim=-1) / 9.81
