@@ -13,7 +13,8 @@
 # enough to ride with bundle half 2 (~47 MiB; 64 MiB per call): carry both, `cp -r .device/c1ckpt
 # /tmp/c1ckpt`, then set CKPT_IN=/tmp/c1ckpt; the pieces are joined into RUN_DIR/checkpoints first.
 # EXTRA (more --set overrides), EVAL_EPISODES (default 4096) and SQUEEZE_EPISODES (per level, default
-# 64) serve small CPU trials of this script; KEEP_CACHE=1 returns the Warp kernel cache (see the end),
+# 64) serve small CPU trials of this script; EVAL=0 skips the evaluation (~100 s on an H200: a slice that
+# another slice on the same machine continues); KEEP_CACHE=1 returns the Warp kernel cache (see the end),
 # CACHE_IN=FILE unpacks one before the run.
 set -uo pipefail
 secs=${1:-300}
@@ -57,8 +58,10 @@ cp "$run/log.csv" "$out/log.csv"
 latest=$(ls "$run"/checkpoints/epoch_*.pt | tail -1)
 split -b 15000000 -d "$latest" "$out/$(basename "$latest").part."
 episodes=${EVAL_EPISODES:-4096}
-python -m forcegrip_rl.recipes.evaluate --checkpoint "$run" --episodes "$episodes" --out "$out/eval" 2>&1 | grep -v '^Module' | tail -4
-python -m forcegrip_rl.recipes.evaluate --checkpoint "$run" --can-squeeze --levels 11 --episodes "${SQUEEZE_EPISODES:-64}" --out "$out/eval" 2>&1 | grep -v '^Module' | tail -4
+if [ "${EVAL:-1}" != 0 ]; then
+  python -m forcegrip_rl.recipes.evaluate --checkpoint "$run" --episodes "$episodes" --out "$out/eval" 2>&1 | grep -v '^Module' | tail -4
+  python -m forcegrip_rl.recipes.evaluate --checkpoint "$run" --can-squeeze --levels 11 --episodes "${SQUEEZE_EPISODES:-64}" --out "$out/eval" 2>&1 | grep -v '^Module' | tail -4
+fi
 # KEEP_CACHE=1: also return Warp's kernel cache ($WARP_CACHE_PATH) as one file if it fits the device
 # tool's 16 MiB, so that a later fresh machine can skip the ~140 s cold compile (carry it in an
 # ignored folder and unpack it into $WARP_CACHE_PATH before the run). H100 and H200 share sm_90.
