@@ -128,6 +128,11 @@ def play(
     (and the video) covers the decisions played."""
     u = trigger_profile(profile, max(1, round(seconds * DECISION_HZ)))
     steps = len(u)
+    if steps <= round(settle * DECISION_HZ):
+        raise ConfigError(
+            f"the profile lasts {steps / DECISION_HZ:.2f} s ({steps} decisions at {DECISION_HZ} Hz), no longer than "
+            f"--settle {settle:g} s: nothing would be summarised (lengthen the profile or lower --settle)"
+        )
     overrides = {
         "episode_length": steps + 1,
         "trigger_track": u.tolist(),  # the profile, one value per decision, for every world
