@@ -178,3 +178,49 @@ def test_evaluate_cli_writes_table_and_can_squeeze(tmp_path):
     squeeze = json.loads((out / "can_squeeze_epoch000002.json").read_text())
     assert squeeze["env_overrides"]["object_shape"] == "can" and squeeze["points"] <= 3
     assert (out / "can_squeeze_epoch000002.png").is_file()
+
+
+def test_a_mesh_file_object_trains_resumes_and_evaluates(tmp_path, capsys):
+    """A mesh given as a file is a training object: the run keeps the file (not the mesh), a resume
+    and the trained run's env load it again, and ``evaluate --object FILE`` swaps in another mesh."""
+    import trimesh
+
+    from forcegrip_rl.recipes.trained import env_config
+
+    capsule, box = tmp_path / "capsule.stl", tmp_path / "box.obj"
+    trimesh.creation.capsule(height=0.05, radius=0.02).export(capsule)
+    trimesh.creation.box(extents=(0.05, 0.03, 0.04)).export(box)
+    mesh_env = ['env.sim.object.types=["mesh"]', f"env.sim.object.mesh_file='{capsule}'"]
+    cfg = smoke_config(tmp_path, *mesh_env)
+    first = train(cfg, stop_at=1)
+    saved = load_checkpoint(first["checkpoint"])["config"]["env"]["sim"]["object"]
+    assert saved["mesh_file"] == str(capsule) and saved["types"] == ["mesh"] and "mesh" not in saved
+    resumed = train(cfg, resume=first["run_dir"])
+    assert resumed["epoch"] == 2
+    ckpt = load_checkpoint(resumed["checkpoint"])
+    run_object = env_config(load_config(Path(resumed["run_dir"]) / "config.toml").env, {}).sim.object
+    assert run_object.mesh.volume == pytest.approx(trimesh.creation.capsule(height=0.05, radius=0.02).volume)
+    out = tmp_path / "eval"
+    args = ["--checkpoint", str(resumed["run_dir"]), "--episodes", "2", "--device", "cpu", "--out", str(out)]
+    assert evaluate_main([*args, "--object", str(box)]) == 0
+    table = json.loads((out / f"table2_epoch{ckpt['epoch']:06d}.json").read_text())
+    assert table["env_overrides"]["sim"]["object"]["mesh_file"] == str(box) and table["episodes"] == 2
+    assert evaluate_main([*args, "--object", "sphere", "--can-squeeze"]) == 2
+    assert "the can squeeze always uses the can" in capsys.readouterr().err
+    assert evaluate_main([*args, "--object", str(tmp_path / "none.stl")]) == 2
+    assert "no such mesh file" in capsys.readouterr().err
+
+
+def test_an_in_memory_mesh_is_not_saved_with_a_run(tmp_path):
+    import trimesh
+
+    from forcegrip_rl.recipes.config import config_to_dict
+    from forcegrip_rl.sim import ObjectConfig
+
+    cfg = smoke_config(tmp_path)
+    cfg.env.sim.object = ObjectConfig(types=("mesh",), mesh=trimesh.creation.icosphere(radius=0.03))
+    with pytest.raises(ConfigError, match="mesh_file"):
+        config_to_dict(cfg)
+    with pytest.raises(ConfigError, match="mesh_file"):
+        train(cfg)
+    assert not (tmp_path / "smoke").exists()  # refused before the run directory was made

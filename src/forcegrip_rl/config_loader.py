@@ -110,11 +110,16 @@ def from_dict(cls: type, values: Mapping[str, Any], where: str, base: Any = None
 
 def to_dict(cfg: Any) -> dict[str, Any]:
     """The dataclass ``cfg`` as plain tables (nested dataclasses as dicts, tuples as lists) that
-    :func:`from_dict` turns back into ``cfg``. Non-init fields are left out."""
+    :func:`from_dict` turns back into ``cfg``. Non-init fields and fields whose metadata says
+    ``saved: False`` (values rebuilt from another field, e.g. a mesh from its file) are left out."""
 
     def plain(v: Any) -> Any:
         if dataclasses.is_dataclass(v) and not isinstance(v, type):
-            return {f.name: plain(getattr(v, f.name)) for f in dataclasses.fields(v) if f.init}
+            return {
+                f.name: plain(getattr(v, f.name))
+                for f in dataclasses.fields(v)
+                if f.init and f.metadata.get("saved", True)
+            }
         if isinstance(v, Mapping):
             return {k: plain(x) for k, x in v.items()}
         if isinstance(v, (list, tuple)):

@@ -288,7 +288,14 @@ def check_env(env: EnvConfig) -> EnvConfig:
 
 
 def config_to_dict(cfg: RecipeConfig) -> dict[str, Any]:
-    """Plain nested dict (tuples as lists) that :func:`config_from_dict` turns back into ``cfg``."""
+    """Plain nested dict (tuples as lists) that :func:`config_from_dict` turns back into ``cfg``.
+    A ConfigError for a mesh object given in memory: a run keeps its object as a file."""
+    obj = cfg.env.sim.object
+    if obj.mesh is not None and obj.mesh_file is None:
+        raise ConfigError(
+            "the object mesh was given in memory (ObjectConfig.mesh), which a run cannot save: "
+            "give it as a file, env.sim.object.mesh_file"
+        )
     return to_dict(cfg)
 
 

@@ -433,6 +433,7 @@ def train(
     device = resolve_device(cfg.run.device)
     ddp, device = distributed.setup(device)  # torchrun: this rank's process group and device
     cfg = resolve_device_defaults(cfg, device)
+    config_to_dict(cfg)  # a config the run could not save fails here, before its directory is made
     point = resume_point(resume) if isinstance(resume, (str, Path)) else resume
     if point is not None:
         cfg = _resume_check(point, cfg, ddp.world_size)

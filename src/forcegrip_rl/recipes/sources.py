@@ -32,6 +32,7 @@ from forcegrip_rl.envs import EnvConfig, ForceGripTransformedEnv, make_env
 from forcegrip_rl.recipes.config import ConfigError
 from forcegrip_rl.recipes.trained import checkpoint_env, env_config, load_agent
 from forcegrip_rl.runs import CheckpointError, load_checkpoint
+from forcegrip_rl.sim.objects import load_mesh_file
 
 __all__ = [
     "OBJECTS",
@@ -53,38 +54,27 @@ MESH_SUFFIXES = (".obj", ".stl", ".ply", ".off", ".glb", ".gltf")
 """Mesh files ``play --object PATH`` reads (with trimesh; metres)."""
 
 
-def load_mesh_object(path: str | Path):
-    """The watertight ``trimesh.Trimesh`` of the mesh file ``path`` (metres), or its convex hull
-    when the surface is not closed (said in a note); a clear error for a missing or unreadable
-    file, an empty mesh, or one larger than 50 cm (a file in millimetres, most likely)."""
-    import trimesh
-
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"--object {path}: no such mesh file")
+def mesh_object_overrides(path: str | Path) -> dict[str, Any]:
+    """``ObjectConfig`` fields that make the mesh file ``path`` (metres) every world's object: the
+    file, and its convex hull when the surface is not closed (said in a note); a clear error for a
+    missing or unreadable file, an empty mesh, or one larger than 50 cm (a file in mm, most likely)."""
     try:
-        mesh = trimesh.load(path, force="mesh")
-    except Exception as err:  # trimesh raises many kinds for a bad file
-        raise ConfigError(f"--object {path}: not a readable mesh ({err})") from None
-    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-        raise ConfigError(f"--object {path}: the file holds no triangles")
-    if float(mesh.extents.max()) > 0.5:
-        raise ConfigError(
-            f"--object {path}: {mesh.extents.max():.3g} m across; meshes are read in metres (a file in mm?)"
-        )
-    if not mesh.is_watertight:
+        mesh = load_mesh_file(path)
+    except ValueError as err:
+        raise ConfigError(f"--object {err}") from None
+    hull = not mesh.is_watertight
+    if hull:
         from forcegrip_rl.runs import notice
 
-        notice(f"{path.name} is not a closed surface: using its convex hull")
-        mesh = mesh.convex_hull
-    return mesh
+        notice(f"{Path(path).name} is not a closed surface: using its convex hull")
+    return {"types": ["mesh"], "mesh_file": str(path), "mesh_convex_hull": hull}
 
 
 def object_overrides(obj: str) -> dict[str, Any]:
     """``EnvConfig`` overrides that give every world the object ``obj``: one of :data:`OBJECTS`, or
     a mesh file (:data:`MESH_SUFFIXES`, metres) simulated as a mesh object."""
     if Path(obj).suffix.lower() in MESH_SUFFIXES:
-        return {"sim": {"object": {"types": ["mesh"], "mesh": load_mesh_object(obj)}}}
+        return {"sim": {"object": mesh_object_overrides(obj)}}
     if obj not in OBJECTS:
         raise ConfigError(f"--object must be one of {OBJECTS} or a mesh file ({', '.join(MESH_SUFFIXES)}), got {obj!r}")
     if obj == "can":

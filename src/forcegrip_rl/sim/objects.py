@@ -14,6 +14,7 @@ Sizes (``size``, metres) per type:
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import newton
 import numpy as np
@@ -25,6 +26,7 @@ __all__ = [
     "ObjectSampling",
     "add_object",
     "bounding_radius",
+    "load_mesh_file",
     "object_inertia",
     "object_sampling",
     "principal_frame_mesh",
@@ -67,11 +69,16 @@ class ObjectConfig:
     (``SimConfig.spawn_clearance``)."""
     fixed_size: tuple[float, float, float] | None = None
     """If set, every object has exactly this size [m] (see module docstring) instead of a random scale."""
-    mesh: object | None = field(default=None, repr=False)
+    mesh: object | None = field(default=None, repr=False, metadata={"saved": False})
     """Optional ``trimesh.Trimesh`` (metres) used when ``types`` contains ``"mesh"``. It must be
     watertight (or ``mesh_convex_hull``); it is moved into its principal frame (centre of mass at
     the origin, principal axes along x/y/z), which is the object frame from then on, so the body's
-    centre of mass and full inertia (at ``mass``) are the mesh's own."""
+    centre of mass and full inertia (at ``mass``) are the mesh's own. Not saved with a run's config:
+    a run keeps ``mesh_file``."""
+    mesh_file: str | None = None
+    """Mesh file (any format trimesh reads: .obj, .stl, .ply, ...; metres) loaded into ``mesh`` at
+    construction (see :func:`load_mesh_file`). The way to give a recipe, a run or an evaluation a
+    mesh: the path is what checkpoints and resumes keep (relative paths from the working directory)."""
     mesh_convex_hull: bool = False
     """Use the convex hull of ``mesh`` (any point set, e.g. a scan or an open mesh)."""
 
@@ -79,8 +86,11 @@ class ObjectConfig:
         bad = [t for t in self.types if t not in OBJECT_TYPES]
         if bad or not self.types:
             raise ValueError(f"ObjectConfig.types: unknown {bad or 'empty'}; choose from {OBJECT_TYPES}")
+        if self.mesh_file is not None:
+            self.mesh_file = str(self.mesh_file)
+            self.mesh = load_mesh_file(self.mesh_file)
         if "mesh" in self.types and self.mesh is None:
-            raise ValueError("ObjectConfig.types contains 'mesh' but ObjectConfig.mesh is None")
+            raise ValueError("ObjectConfig.types contains 'mesh' but neither ObjectConfig.mesh nor mesh_file is set")
         if self.mesh is not None:
             self.mesh = principal_frame_mesh(self.mesh, self.mesh_convex_hull)
         lo, hi = self.scale_range
@@ -90,6 +100,30 @@ class ObjectConfig:
             raise ValueError("ObjectConfig.mass and base_half_size must be positive")
         if any(a > b for a, b in zip(self.offset_min, self.offset_max)):
             raise ValueError("ObjectConfig.offset_min must be <= offset_max component-wise")
+
+
+MAX_MESH_EXTENT = 0.5
+"""Largest extent of a mesh file's object [m]; a larger one is most likely in millimetres."""
+
+
+def load_mesh_file(path) -> object:
+    """The ``trimesh.Trimesh`` of the mesh file ``path`` (metres), as it is in the file. A
+    ValueError naming the file for a missing or unreadable file, one without triangles, or one
+    larger than :data:`MAX_MESH_EXTENT` (a file in millimetres, most likely)."""
+    import trimesh
+
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"{path}: no such mesh file")
+    try:
+        mesh = trimesh.load(path, force="mesh")
+    except Exception as err:  # trimesh raises many kinds for a bad file
+        raise ValueError(f"{path}: not a readable mesh ({err})") from None
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise ValueError(f"{path}: the file holds no triangles")
+    if float(mesh.extents.max()) > MAX_MESH_EXTENT:
+        raise ValueError(f"{path}: {mesh.extents.max():.3g} m across; meshes are read in metres (a file in mm?)")
+    return mesh
 
 
 def principal_frame_mesh(mesh, convex_hull: bool = False):
