@@ -382,9 +382,11 @@ def test_play_bad_input_is_a_clear_error(smoke_run, tmp_path, capsys):
     f.write_text("0.5\nnan\n")
     assert play_main(["--policy", str(smoke_run), "--profile", str(f), "--device", "cpu"]) == 2
     assert "must be in [0, 1]" in capsys.readouterr().err
-    f.write_text("0.1,0.2\n0.3\n")  # 3 decisions, all inside the 1 s settle window
-    assert play_main(["--policy", str(smoke_run), "--profile", str(f), "--device", "cpu"]) == 2
+    f.write_text("0.1,0.2\n0.3\n")  # 3 decisions, all inside the 1 s settle window: played, said, summary empty
+    out = tmp_path / "short"
+    assert play_main(["--policy", str(smoke_run), "--profile", str(f), "--device", "cpu", "--out", str(out)]) == 0
     assert "no longer than --settle 1 s" in capsys.readouterr().err
+    assert json.loads((out / "play_u.json").read_text())["mean_abs_error_kgf"] is None
     assert play_main(["--policy", str(smoke_run), "--device", "tpu9"]) == 2
     assert "not a device" in capsys.readouterr().err
     bad = tmp_path / "bad.onnx"

@@ -129,9 +129,9 @@ def play(
     u = trigger_profile(profile, max(1, round(seconds * DECISION_HZ)))
     steps = len(u)
     if steps <= round(settle * DECISION_HZ):
-        raise ConfigError(
+        notice(
             f"the profile lasts {steps / DECISION_HZ:.2f} s ({steps} decisions at {DECISION_HZ} Hz), no longer than "
-            f"--settle {settle:g} s: nothing would be summarised (lengthen the profile or lower --settle)"
+            f"--settle {settle:g} s: the summary (error, r) will be empty; lower --settle to get one"
         )
     overrides = {
         "episode_length": steps + 1,
