@@ -135,3 +135,29 @@ def test_bad_model_config_raises():
         ModelConfig(activation="gelu")
     with pytest.raises(ValueError, match="trunk_widths"):
         ModelConfig(trunk_widths=())
+
+
+def test_gvs_bf16_runs_the_convolutions_in_bfloat16_and_keeps_float32_elsewhere():
+    from forcegrip_rl.models import GlobalVoxelEncoder
+
+    torch.manual_seed(0)
+    fp32 = GlobalVoxelEncoder((9, 5, 10), (4, 8), 16, torch.nn.ELU)
+    bf16 = GlobalVoxelEncoder((9, 5, 10), (4, 8), 16, torch.nn.ELU, bf16=True)
+    bf16.load_state_dict(fp32.state_dict())
+    grid = torch.rand(6, 9, 5, 10)
+    seen = []
+    bf16.conv[0].register_forward_hook(lambda m, i, o: seen.append(o.dtype))
+    a, b = fp32(grid), bf16(grid)
+    assert seen == [torch.bfloat16] and b.dtype == torch.float32
+    assert not torch.equal(a, b) and torch.allclose(a, b, atol=0.05, rtol=0.05)  # bf16 rounding, same function
+    b.sum().backward()
+    assert all(p.grad is not None and p.grad.dtype == torch.float32 for p in bf16.parameters())
+
+
+def test_gvs_bf16_is_a_model_setting_and_the_export_is_float32():
+    from forcegrip_rl.deploy import FlatPolicy
+
+    agent = make_agent(ModelConfig(**{**SMALL.__dict__, "gvs_bf16": True}))
+    assert agent.policy_net.encoder.gvs.bf16 and agent.critic.module.encoder.gvs.bf16
+    flat = FlatPolicy(agent)
+    assert not flat.net.encoder.gvs.bf16 and agent.policy_net.encoder.gvs.bf16  # the copy, not the agent

@@ -75,6 +75,7 @@ class FlatPolicy(nn.Module):
         self.clip = float(normalizer.clip)
         self.stats = copy.deepcopy(normalizer.stats).cpu()
         self.net = copy.deepcopy(agent.policy_net).cpu()
+        self.net.encoder.gvs.bf16 = False  # the deployed graph is float32 throughout
         self.gvs_shape = tuple(load_hand_spec().gvs_shape)
         self.register_buffer(
             "sign", torch.where(unity_x_mask(), -1.0, 1.0) if frame == "unity" else torch.ones(FLAT_SIZE)

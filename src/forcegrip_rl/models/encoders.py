@@ -57,6 +57,8 @@ class GlobalVoxelEncoder(nn.Module):
     Input (..., 9, 5, 10) occupancies in [0, 1] (2 cm cells, grid axes as in ``meta_hand.json``).
     Layers: one stride-1 3x3x3 conv per entry of ``channels`` but the last, then a stride-2 3x3x3
     conv with ``channels[-1]`` filters (9x5x10 -> 5x3x5), flatten, linear to ``out_features``.
+    ``bf16``: the convolutions run under bfloat16 autocast (their output is cast back to float32
+    before the linear layer; parameters and gradients stay float32).
     """
 
     def __init__(
@@ -65,10 +67,12 @@ class GlobalVoxelEncoder(nn.Module):
         channels: Sequence[int],
         out_features: int,
         activation: type[nn.Module],
+        bf16: bool = False,
     ):
         super().__init__()
         self.grid_shape = tuple(grid_shape)
         self.out_features = out_features
+        self.bf16 = bf16
         layers: list[nn.Module] = []
         in_ch = 1
         for i, ch in enumerate(channels):
@@ -81,8 +85,9 @@ class GlobalVoxelEncoder(nn.Module):
 
     def forward(self, grid: torch.Tensor) -> torch.Tensor:
         batch = grid.shape[:-3]
-        x = self.conv(grid.reshape(-1, 1, *self.grid_shape))
-        return self.proj(x.flatten(1)).reshape(*batch, self.out_features)
+        with torch.autocast(grid.device.type, dtype=torch.bfloat16, enabled=self.bf16):
+            x = self.conv(grid.reshape(-1, 1, *self.grid_shape))
+        return self.proj(x.float().flatten(1)).reshape(*batch, self.out_features)
 
 
 class LocalVoxelEncoder(nn.Module):
@@ -123,6 +128,7 @@ class ObservationEncoder(nn.Module):
             of the env's observation spec: 186, 141, 86).
         hand_widths, object_widths, task_widths: MLP layer widths of the hand, object and task encoders.
         gvs_channels, gvs_features: conv channels and output width of :class:`GlobalVoxelEncoder`.
+        gvs_bf16: its convolutions under bfloat16 autocast.
         lvs_grid_features, lvs_features: per-grid and output widths of :class:`LocalVoxelEncoder`.
         activation: key of :data:`ACTIVATIONS`.
         el_off: EL-off ablation: no hand/object/task encoders, their raw vectors are concatenated.
@@ -137,6 +143,7 @@ class ObservationEncoder(nn.Module):
         task_widths: Sequence[int],
         gvs_channels: Sequence[int],
         gvs_features: int,
+        gvs_bf16: bool = False,
         lvs_grid_features: int,
         lvs_features: int,
         activation: str,
@@ -154,7 +161,7 @@ class ObservationEncoder(nn.Module):
             self.object = VectorEncoder(sizes["object"], object_widths, act)
             self.task = VectorEncoder(sizes["task"], task_widths, act)
             low_dim = hand_widths[-1] + object_widths[-1] + task_widths[-1]
-        self.gvs = GlobalVoxelEncoder(spec.gvs_shape, gvs_channels, gvs_features, act)
+        self.gvs = GlobalVoxelEncoder(spec.gvs_shape, gvs_channels, gvs_features, act, bf16=gvs_bf16)
         self.lvs = LocalVoxelEncoder(spec.lvs_shapes, lvs_grid_features, lvs_features, act)
         self.out_features = low_dim + gvs_features + lvs_features
 

@@ -72,6 +72,10 @@ class ModelConfig:
     """Global voxel CNN channels; the last conv has stride 2."""
     gvs_features: int = 128
     """Global voxel encoder output width."""
+    gvs_bf16: bool = False
+    """Run the global voxel CNN's convolutions (most of the networks' multiply-adds) under bfloat16
+    autocast; its output, the other layers, parameters and gradients stay float32 (and an exported
+    ONNX graph is float32 throughout). A throughput lever, off until a same-seed learning check."""
     lvs_grid_features: int = 16
     """Embedding width of each of the 17 local voxel grids."""
     lvs_features: int = 128
@@ -207,6 +211,7 @@ class _Net(nn.Module):
             task_widths=cfg.task_widths,
             gvs_channels=cfg.gvs_channels,
             gvs_features=cfg.gvs_features,
+            gvs_bf16=cfg.gvs_bf16,
             lvs_grid_features=cfg.lvs_grid_features,
             lvs_features=cfg.lvs_features,
             activation=cfg.activation,
