@@ -6,16 +6,13 @@ from pathlib import Path
 import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from grip_range import make_sim
+from probe_common import move_wrist, staircase_summary
 from forcegrip_rl.control import GripController, GripControllerConfig
 
 kw = {k: ast.literal_eval(v) for k, v in (a.split("=") for a in sys.argv[1:])}
 W = kw.get("worlds", 16); hold = kw.get("hold", 2.0); objects = kw.get("objects", "training")
 alpha = kw.get("alpha", 3e-4); vmax = kw.get("step", 0.003); hold_kgf = kw.get("hold_kgf", 1.0)
 gain = kw.get("gain", 0.1)
-
-def qrot(q, v):
-    u, s = q[..., :3], q[..., 3:4]
-    return 2 * (u * v).sum(-1, keepdim=True) * u + (s * s - (u * u).sum(-1, keepdim=True)) * v + 2 * s * torch.cross(u, v, dim=-1)
 
 mode = kw.get("mode", "pinch"); fing = kw.get("fingers", 0.0)
 THUMB = torch.zeros(23); THUMB[[0, 1, 3, 4]] = torch.tensor([-0.44, -0.67, -0.24, -0.14])
@@ -25,7 +22,6 @@ sim = make_sim(objects, W, kw.get("seed", 777), {"hold_time": hold})
 ctrl = GripController(GripControllerConfig(hold_kgf=hold_kgf, gain=gain), num_worlds=W)
 hs = round(hold * 30)
 q0 = sim.wrist_quat_w.clone()
-S = sim.cfg.substeps; dt = sim.cfg.physics_dt
 shift_tot = torch.zeros(W, 3)
 grips = []
 T = hs + 12 * 30
@@ -36,13 +32,7 @@ for t in range(T):
         n = d.norm(dim=1, keepdim=True).clamp_min(1e-9)
         d = d * (n.clamp_max(vmax) / n)
         move = -d  # wrist displacement in its own frame
-        p = sim.wrist_pos_w.clone()
-        for s in range(S):
-            frac = (s + 1) / S
-            sim.wrist_traj["pos"][:, s] = p + qrot(q0, move * frac)
-            sim.wrist_traj["lin_vel"][:, s] = qrot(q0, move / (S * dt))
-            sim.wrist_traj["quat"][:, s] = q0
-            sim.wrist_traj["ang_vel"][:, s] = 0
+        move_wrist(sim, sim.wrist_pos_w.clone(), q0, move)
         shift_tot += move
     k = (t - hs) // 30 - 1
     cmd = torch.full((W,), 0.0 if k < 0 else 10.0 * min(k, 10) / 10)
@@ -68,13 +58,5 @@ for t in range(T):
     grips.append(sim.grip_kgf.clone())
 # holding relative to the object's position relative to the (moved) hand at release
 h = (sim.object_pos - (sim.object_spawn_pos - shift_tot)).norm(dim=1) < 0.1
-G = torch.stack(grips)
-errs, tt, gg = [], [], []
-for k in range(11):
-    a0 = hs + 30 * (k + 1) + 9; a1 = hs + 30 * (k + 2)
-    g = G[a0:a1][:, h]
-    errs.append(round(float((g - k).abs().median()), 2) if g.numel() else None)
-    tt.append(torch.full_like(g, float(k)).flatten()); gg.append(g.flatten())
-t_, g_ = torch.cat(tt), torch.cat(gg)
-r = float(torch.corrcoef(torch.stack([t_, g_]))[0, 1]) if g_.numel() > 2 else None
+errs, r = staircase_summary(grips, h, hs)
 print(kw, "holding", float(h.float().mean()), "errs", errs, "r", r)
