@@ -5,7 +5,8 @@ For each N: a few epochs of ``forcegrip_rl.recipes.ppo``'s own ``collect``, norm
 then, in the same process, the pieces alone:
 - ``env``: ``env.step_and_maybe_reset`` with the policy's actions replaced by stored random ones
   (physics, sensors, transforms, rewards, resets);
-- ``inference``: policy + critic + next-state value on a fixed observation (what collect adds);
+- ``inference``: policy + next-state value on a fixed observation (what collect adds: the critic
+  runs once per observation, plus on the few envs reset in between, left out here);
 - ``gae``, ``update``: on the last collected batch.
 Every timing synchronizes the device before and after; GPU memory peak from torch's allocator.
 Levers (off by default, each a flag) let a change be measured against the baseline in one call.
@@ -103,7 +104,6 @@ def bench(n: int, args) -> dict:
     def inference_only():
         for _ in range(args.rollout):
             agent.policy(obs)
-            agent.critic(obs)
             agent.value(obs)
 
     t_inf, _ = timed(device, inference_only)

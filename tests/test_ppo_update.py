@@ -196,3 +196,27 @@ def test_a_resume_takes_the_adam_implementation_of_its_config(tmp_path):
     ckpt = load_checkpoint(run_dir)
     assert ckpt["epoch"] == 2 and not ckpt["optimizer"]["param_groups"][0]["fused"]
     assert ckpt["optimizer"]["state"]  # Adam's moments came through the switch
+
+
+def test_collect_runs_the_critic_once_per_observation_with_the_critics_values():
+    """collect() reuses each next observation's value as the following decision's, and runs the
+    critic again only on the envs reset in between: one critic row per observation, and every stored
+    value is the critic's on the observation stored with it (reset envs included)."""
+    from forcegrip_rl.envs import EnvConfig, make_env
+    from forcegrip_rl.models import make_agent
+    from forcegrip_rl.recipes.ppo import collect
+
+    torch.manual_seed(0)
+    agent = make_agent()
+    env = make_env(EnvConfig(curriculum="C1", episode_length=4), 3, "cpu", 0)
+    rows = []
+    agent.critic.register_forward_hook(lambda module, args, out: rows.append(out.batch_size[0]))
+    batch, _ = collect(env, agent, env.reset(), 9)
+    env.close()
+    resets = int(batch["next", "done"][:, :-1].sum())  # envs reset before a later decision of the rollout
+    assert resets >= 3
+    assert sum(rows) == 3 + 9 * 3 + resets  # first observations, next observations, reset observations
+    flat = batch.reshape(-1)
+    with torch.no_grad():
+        expected = agent.critic(flat.select(*agent.critic.in_keys).clone())["state_value"]
+    torch.testing.assert_close(flat["state_value"], expected, rtol=1e-5, atol=1e-5)

@@ -173,15 +173,29 @@ def collect(
 ) -> tuple[TensorDictBase, TensorDictBase]:
     """Run ``steps`` decisions from ``td`` (auto-resetting finished envs).
 
+    The critic runs once per observation: the value of a decision's next observation is also the
+    value of the following decision's observation, except in the envs that were reset in between,
+    whose new observations alone go through the critic (observation statistics change only after
+    collection, so both are the same function).
+
     Returns the (N, steps) batch of ``ROLLOUT_KEYS`` and the observation to continue from.
     """
     batch = None  # (N, steps), allocated at the first decision and filled in place
+    next_value = reset = None  # the last next observation's value and the envs reset after it
     with set_exploration_type(ExplorationType.RANDOM):  # the actor's default is the deterministic action
         for t in range(steps):
-            agent.policy(td)
-            agent.critic(td)
+            agent.policy(td)  # also writes the normalized observation the critic reads
+            if next_value is None:
+                agent.critic(td)
+            else:
+                value = next_value.clone()
+                rows = reset.nonzero().squeeze(-1)
+                if rows.numel():
+                    value[rows] = agent.critic(td.select(*agent.critic.in_keys)[rows])["state_value"]
+                td.set("state_value", value)
             td, carry = env.step_and_maybe_reset(td)
             agent.value(td["next"])
+            next_value, reset = td["next", "state_value"], td["next", "done"].reshape(-1)
             frame = td.select(*ROLLOUT_KEYS)
             if batch is None:
                 batch = frame.unsqueeze(1).expand(*frame.batch_size, steps).clone()
