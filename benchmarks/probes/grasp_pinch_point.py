@@ -1,4 +1,7 @@
-"""Wrist approach during the hold so the object centre sits at P (wrist frame), then thumb+index(+middle) pinch."""
+"""Wrist approach during the hold so the object centre sits at P (wrist frame), then a pinch with ``digits``.
+``split=True``: each digit regulates its own force to an equal share of the command (instead of all by
+the total grip); ``admit=A``: after the approach the wrist yields to the net contact force on the held
+object, A m per N (at most 3 mm per decision), until 0.1 s before the release."""
 import ast, sys
 from pathlib import Path
 import torch
@@ -13,6 +16,8 @@ P = torch.tensor(kw.get("P", (-0.115, -0.075, 0.01)))
 digits = kw.get("digits", (0, 1))
 move_s = kw.get("move", 0.6); staircase = kw.get("stair", True)
 gain = kw.get("gain", 0.1)
+split = kw.get("split", False); admit = kw.get("admit", 0.0)
+from forcegrip_rl.control import DIGIT_CAPSULES
 
 sim = make_sim(objects, W, kw.get("seed", 777), {"hold_time": hold})
 ctrl = GripController(GripControllerConfig(hold_kgf=kw.get("hold_kgf", 0.5), gain=gain), num_worlds=W)
@@ -27,9 +32,27 @@ T = hs + (12 * 30 if staircase else 90)
 for t in range(T):
     if t < ms:
         move_wrist(sim, p0, q0, shift, done=t, span=ms)
+    elif admit and t < hs - 3:
+        step = admit * sim.contact_force.sum(1)  # minus the net force on the object, times A [m]
+        n = step.norm(dim=1, keepdim=True).clamp_min(1e-9)
+        step = step * (n.clamp_max(0.003) / n)
+        move_wrist(sim, sim.wrist_pos_w.clone(), q0, step)
+        shift = shift + step
     k = (t - hs) // 30 - 1
     cmd = torch.full((W,), 0.0 if k < 0 else 10.0 * min(k, 10) / 10)
-    a = ctrl.act(sim, cmd) * mask if t >= ms else torch.zeros(W, 23)
+    if t < ms:
+        a = torch.zeros(W, 23)
+    elif split:
+        c = torch.where(sim.held, ctrl.cfg.hold_kgf, cmd.clamp_min(ctrl.cfg.min_kgf))
+        f = sim.contact_force.norm(dim=-1) / 9.81
+        a = torch.zeros(W, 23)
+        for d in digits:
+            own = f[:, list(DIGIT_CAPSULES[d])].sum(1)
+            err = c / len(digits) - own
+            act = torch.where(own > 0.1, (gain * err).clamp(-1, 1), torch.where(err > 0, 1.0, 0.0))
+            a[:, list(DIGIT_DOFS[d])] = -act[:, None]
+    else:
+        a = ctrl.act(sim, cmd) * mask
     sim.step(a)
     if t == hs - 1:
         print("at release: grip med", float(sim.grip_kgf.median()), "net med", float(sim.contact_force.sum(1).norm(dim=-1).median()/9.81),
