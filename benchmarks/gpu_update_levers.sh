@@ -3,20 +3,21 @@
 # benchmarks/train_throughput.py at N worlds (default 8192) with TF32 + fused Adam (the training
 # defaults), then per variant: bf16 autocast, a cheaper global-voxel encoder (half the conv channels),
 # 2 minibatches of twice the size instead of 4, bf16 autocast of the global-voxel convolutions alone
-# (gvsbf16, the model setting model.gvs_bf16 that training would use); each with a profile of one update (top 25 operators
+# (gvsbf16, the model setting model.gvs_bf16 that training would use), torch.compile of the loss's
+# forward passes (compile; needs the device's Triton and C compiler); each with a profile of one update (top 25 operators
 # by device time). Only $OUT/levers.jsonl comes back (one line per finished variant: a call cut short
 # keeps the lines written); the log goes to /tmp/levers_log.txt and its tail to stdout. Exit status:
 # non-zero if any variant failed.
 # SYNTH=1 times the update alone on synthetic rollouts (train_throughput.py --synthetic: no env, so
 # nothing to compile; for a fresh machine with little device time left).
-#   [EPOCHS=2] [SYNTH=1] bash benchmarks/gpu_update_levers.sh [N] [VARIANT ...]   (base bf16 gvs8 mb2 gvsbf16)
+#   [EPOCHS=2] [SYNTH=1] bash benchmarks/gpu_update_levers.sh [N] [VARIANT ...]   (base bf16 gvs8 mb2 gvsbf16 compile)
 set -uo pipefail
 n=${1:-8192}
 if ! [[ $n =~ ^[0-9]+$ ]]; then echo "gpu_update_levers: N must be a number of worlds, got '$n'" >&2; exit 2; fi
 shift || true
-variants=${*:-base bf16 gvs8}
+variants=${*:-base gvsbf16 bf16 gvs8 compile}
 for v in $variants; do
-  case $v in base | bf16 | gvs8 | mb2 | gvsbf16) ;; *) echo "gpu_update_levers: unknown variant '$v' (base, bf16, gvs8, mb2, gvsbf16)" >&2; exit 2 ;; esac
+  case $v in base | bf16 | gvs8 | mb2 | gvsbf16 | compile) ;; *) echo "gpu_update_levers: unknown variant '$v' (base, bf16, gvs8, mb2, gvsbf16, compile)" >&2; exit 2 ;; esac
 done
 synth=()
 [ "${SYNTH:-0}" = 1 ] && synth=(--synthetic)
@@ -34,6 +35,7 @@ for v in $variants; do
     gvs8) run --model "gvs_channels=(8,16)" ;;
     mb2) run --minibatches 2 ;;
     gvsbf16) run --model gvs_bf16=True ;;
+    compile) run --compile ;;
   esac
 done >/tmp/levers_log.txt 2>&1
 tail -c 1500 /tmp/levers_log.txt

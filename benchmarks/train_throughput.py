@@ -11,7 +11,7 @@ then, in the same process, the pieces alone:
 Every timing synchronizes the device before and after; GPU memory peak from torch's allocator.
 Levers (off by default, each a flag) let a change be measured against the baseline in one call.
 
-    python benchmarks/train_throughput.py --worlds 4096 8192 --epochs 3 [--tf32] [--fused-adam] [--bf16]
+    python benchmarks/train_throughput.py --worlds 4096 8192 --epochs 3 [--tf32] [--fused-adam] [--bf16] [--compile]
         [--model gvs_channels=(8,16)] [--profile 25]
 
 ``--synthetic`` times normalizer, GAE and update alone on synthetic rollouts of the same keys and
@@ -66,6 +66,8 @@ def bench(n: int, args) -> dict:
                 return forward(td)
 
         loss_module.forward = autocast_forward
+    if args.compile:  # torch.compile of the loss's forward (networks, distributions; the backward through AOTAutograd)
+        loss_module.forward = torch.compile(loss_module.forward, dynamic=False)
     if device.type == "cuda":
         torch.cuda.reset_peak_memory_stats(device)
     if args.synthetic:
@@ -132,7 +134,13 @@ def row_header(mode: str, n: int, args, agent) -> dict:
         "rollout": args.rollout,
         "update_epochs": args.update_epochs,
         "minibatches": args.minibatches,
-        "levers": {"tf32": args.tf32, "fused_adam": args.fused_adam, "bf16": args.bf16, "model": args.model},
+        "levers": {
+            "tf32": args.tf32,
+            "fused_adam": args.fused_adam,
+            "bf16": args.bf16,
+            "compile": args.compile,
+            "model": args.model,
+        },
         "parameters": sum(p.numel() for p in agent.parameters()),
     }
 
@@ -250,6 +258,7 @@ def main(argv=None) -> int:
     p.add_argument("--tf32", action="store_true", help="TF32 matmuls and convolutions")
     p.add_argument("--fused-adam", action="store_true", help="torch's fused Adam")
     p.add_argument("--bf16", action="store_true", help="bf16 autocast of the loss's forward passes")
+    p.add_argument("--compile", action="store_true", help="torch.compile of the loss's forward passes")
     p.add_argument("--model", action="append", default=[], metavar="KEY=VALUE", help="ModelConfig override")
     p.add_argument("--profile", type=int, default=0, metavar="K", help="also profile one update: top K ops")
     p.add_argument(
