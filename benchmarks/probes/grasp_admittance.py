@@ -18,7 +18,12 @@ mode = kw.get("mode", "pinch"); fing = kw.get("fingers", 0.0)
 THUMB = torch.zeros(23); THUMB[[0, 1, 3, 4]] = torch.tensor([-0.44, -0.67, -0.24, -0.14])
 PINKY = torch.zeros(23); PINKY[[17, 19, 20, 21]] = torch.tensor([0.21, 0.21, -0.77, -0.55])
 FING = torch.zeros(23); FING[[6, 10, 14]] = -1.0
-sim = make_sim(objects, W, kw.get("seed", 777), {"hold_time": hold})
+physics = {"hold_time": hold}
+if "mu" in kw:  # the hand's Coulomb friction (MuJoCo combines it with the object's 1.0 by max)
+    from forcegrip_rl.sim import HandConfig
+
+    physics["hand"] = HandConfig(friction=kw["mu"])
+sim = make_sim(objects, W, kw.get("seed", 777), physics)
 ctrl = GripController(GripControllerConfig(hold_kgf=hold_kgf, gain=gain), num_worlds=W)
 hs = round(hold * 30)
 q0 = sim.wrist_quat_w.clone()
