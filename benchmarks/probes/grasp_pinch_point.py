@@ -18,6 +18,12 @@ move_s = kw.get("move", 0.6); staircase = kw.get("stair", True)
 gain = kw.get("gain", 0.1)
 split = kw.get("split", False); admit = kw.get("admit", 0.0)
 from forcegrip_rl.control import DIGIT_CAPSULES
+# closing direction of each digit (action per unit of closing): every flexion DoF at -1, or with
+# synergy='policy' the thumb's and pinky's mean hold actions of the shipped policy (thumb swing, pinky curl)
+CLOSE = {d: torch.zeros(23).index_fill_(0, torch.tensor(DIGIT_DOFS[d]), -1.0) for d in range(5)}
+if kw.get("synergy") == "policy":
+    CLOSE[0] = torch.zeros(23).index_put_((torch.tensor([0, 1, 3, 4]),), torch.tensor([-0.44, -0.67, -0.24, -0.14]))
+    CLOSE[4] = torch.zeros(23).index_put_((torch.tensor([17, 19, 20, 21]),), torch.tensor([0.21, 0.21, -0.77, -0.55]))
 
 sim = make_sim(objects, W, kw.get("seed", 777), {"hold_time": hold})
 ctrl = GripController(GripControllerConfig(hold_kgf=kw.get("hold_kgf", 0.5), gain=gain), num_worlds=W)
@@ -50,7 +56,7 @@ for t in range(T):
             own = f[:, list(DIGIT_CAPSULES[d])].sum(1)
             err = c / len(digits) - own
             act = torch.where(own > 0.1, (gain * err).clamp(-1, 1), torch.where(err > 0, 1.0, 0.0))
-            a[:, list(DIGIT_DOFS[d])] = -act[:, None]
+            a += act[:, None] * CLOSE[d]
     else:
         a = ctrl.act(sim, cmd) * mask
     sim.step(a)
