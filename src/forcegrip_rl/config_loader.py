@@ -110,16 +110,23 @@ def from_dict(cls: type, values: Mapping[str, Any], where: str, base: Any = None
 
 def to_dict(cfg: Any) -> dict[str, Any]:
     """The dataclass ``cfg`` as plain tables (nested dataclasses as dicts, tuples as lists) that
-    :func:`from_dict` turns back into ``cfg``. Non-init fields and fields whose metadata says
-    ``saved: False`` (values rebuilt from another field, e.g. a mesh from its file) are left out."""
+    :func:`from_dict` turns back into ``cfg``. Non-init fields are left out, and so are fields whose
+    metadata names the field they are rebuilt from (``rebuilt_from``, e.g. a mesh from its file); a
+    ValueError if such a field holds a value its source does not (a value no table can carry)."""
 
     def plain(v: Any) -> Any:
         if dataclasses.is_dataclass(v) and not isinstance(v, type):
-            return {
-                f.name: plain(getattr(v, f.name))
-                for f in dataclasses.fields(v)
-                if f.init and f.metadata.get("saved", True)
-            }
+            table = {}
+            for f in dataclasses.fields(v):
+                source = f.metadata.get("rebuilt_from")
+                if source is not None and getattr(v, f.name) is not None and getattr(v, source) is None:
+                    raise ValueError(
+                        f"{type(v).__name__}.{f.name} was given as a value, which a saved config cannot "
+                        f"hold: give {source} instead"
+                    )
+                if f.init and source is None:
+                    table[f.name] = plain(getattr(v, f.name))
+            return table
         if isinstance(v, Mapping):
             return {k: plain(x) for k, x in v.items()}
         if isinstance(v, (list, tuple)):

@@ -289,14 +289,20 @@ def check_env(env: EnvConfig) -> EnvConfig:
 
 def config_to_dict(cfg: RecipeConfig) -> dict[str, Any]:
     """Plain nested dict (tuples as lists) that :func:`config_from_dict` turns back into ``cfg``.
-    A ConfigError for a mesh object given in memory: a run keeps its object as a file."""
-    obj = cfg.env.sim.object
-    if obj.mesh is not None and obj.mesh_file is None:
-        raise ConfigError(
-            "the object mesh was given in memory (ObjectConfig.mesh), which a run cannot save: "
-            "give it as a file, env.sim.object.mesh_file"
-        )
-    return to_dict(cfg)
+    A ConfigError for a value no table can carry (e.g. a mesh given in memory, not as ``mesh_file``)."""
+    try:
+        return to_dict(cfg)
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
+
+
+def merged_tables(*tables: Mapping[str, Any]) -> dict[str, Any]:
+    """``tables`` merged left to right, nested tables key by key (a later value wins)."""
+    out: dict[str, Any] = {}
+    for table in tables:
+        for key, value in table.items():
+            _set(out, key, value)
+    return out
 
 
 def _toml_value(v: Any) -> str:

@@ -36,7 +36,7 @@ from forcegrip_rl.eval.metrics import PAPER_CAN_SQUEEZE_R, PAPER_TABLE2, can_squ
 from forcegrip_rl.eval.plots import can_squeeze_figure
 from forcegrip_rl.models import ForceGripAgent
 from forcegrip_rl.recipes.cli import add_verbose, int_at_least
-from forcegrip_rl.recipes.config import ConfigError, parse_overrides, resolve_device
+from forcegrip_rl.recipes.config import ConfigError, merged_tables, parse_overrides, resolve_device
 from forcegrip_rl.recipes.sources import OBJECTS, object_overrides
 from forcegrip_rl.recipes.trained import checkpoint_env, env_config, load_agent, paper_label
 from forcegrip_rl.runs import (
@@ -235,14 +235,6 @@ def can_squeeze(
     }
 
 
-def _merged(base: Mapping[str, Any], top: Mapping[str, Any]) -> dict[str, Any]:
-    """``top`` on top of ``base``, nested tables merged key by key."""
-    out = dict(base)
-    for key, value in top.items():
-        out[key] = _merged(out[key], value) if isinstance(value, Mapping) and isinstance(out.get(key), Mapping) else value
-    return out
-
-
 def _out_dir(args: argparse.Namespace) -> Path:
     """The output directory (``--out``, else ``<run dir>/eval``), created before any work is done."""
     out = Path(args.out) if args.out else run_dir_of(find_checkpoint(args.checkpoint)) / "eval"
@@ -307,7 +299,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.obj is not None:
             if args.can_squeeze:
                 raise ConfigError("--object is for Table 2 mode; the can squeeze always uses the can")
-            env_overrides = _merged(object_overrides(args.obj), env_overrides)
+            env_overrides = merged_tables(object_overrides(args.obj), env_overrides)
         env_config(EnvConfig(), env_overrides)  # a bad key or value fails before any work
         out = _out_dir(args)
         quiet_warp(args.verbose)

@@ -69,12 +69,12 @@ class ObjectConfig:
     (``SimConfig.spawn_clearance``)."""
     fixed_size: tuple[float, float, float] | None = None
     """If set, every object has exactly this size [m] (see module docstring) instead of a random scale."""
-    mesh: object | None = field(default=None, repr=False, metadata={"saved": False})
+    mesh: object | None = field(default=None, repr=False, metadata={"rebuilt_from": "mesh_file"})
     """Optional ``trimesh.Trimesh`` (metres) used when ``types`` contains ``"mesh"``. It must be
     watertight (or ``mesh_convex_hull``); it is moved into its principal frame (centre of mass at
     the origin, principal axes along x/y/z), which is the object frame from then on, so the body's
-    centre of mass and full inertia (at ``mass``) are the mesh's own. Not saved with a run's config:
-    a run keeps ``mesh_file``."""
+    centre of mass and full inertia (at ``mass``) are the mesh's own. Not saved with a config: it is
+    rebuilt from ``mesh_file``, and a saved config refuses a mesh given without one."""
     mesh_file: str | None = None
     """Mesh file (any format trimesh reads: .obj, .stl, .ply, ...; metres) loaded into ``mesh`` at
     construction (see :func:`load_mesh_file`). The way to give a recipe, a run or an evaluation a
