@@ -177,6 +177,28 @@ def test_resets_are_seeded():
     assert not torch.equal(a.object_size, c.object_size)
 
 
+def test_episode_groups_share_one_draw_per_block():
+    """Worlds of a block start the same episode, block b's is world b's of the ungrouped simulator with
+    the same seed, and identical inputs keep a block's worlds identical (a search over candidate
+    controls on one scene relies on both)."""
+    single, grouped = make(2, seed=5), make(6, seed=5, episode_group=3)
+    for name in ("object_size", "object_type", "object_pos", "object_quat", "dof_pos", "wrist_quat_w"):
+        a, b = getattr(single, name), getattr(grouped, name)
+        assert torch.equal(b, a.repeat_interleave(3, 0)), name
+    close = -torch.ones(2, 23)
+    for _ in range(12):  # closing on the held object
+        single.step(close)
+        grouped.step(close.repeat_interleave(3, 0))
+    assert float(single.grip_kgf.max()) > 1.0
+    assert torch.equal(grouped.grip_kgf, single.grip_kgf.repeat_interleave(3))
+    assert torch.equal(grouped.object_pos, single.object_pos.repeat_interleave(3, 0))
+    grouped.reset()
+    assert torch.equal(grouped.object_size[0::3], grouped.object_size[2::3])
+    assert not torch.equal(grouped.object_size[0], grouped.object_size[3])
+    with pytest.raises(ValueError, match="episode_group"):
+        SimConfig(num_worlds=4, episode_group=3)
+
+
 def test_wrist_follows_commanded_trajectory():
     sim = make(2, random_wrist_rotation=False)
     S, dt = sim.cfg.substeps, sim.cfg.physics_dt

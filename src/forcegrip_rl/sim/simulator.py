@@ -147,11 +147,20 @@ class SimConfig(PhysicsConfig):
     """Warp/torch device: "cpu" or "cuda" / "cuda:K"."""
     seed: int = 0
     """Seed of the simulator's own random draws (objects, wrist rotation, initial hand pose)."""
+    episode_group: int = 1
+    """Worlds in consecutive blocks of this size start the same episode at a reset (one draw of
+    object, pose, wrist rotation and initial hand noise per block): a search over K candidate
+    controls on one scene, or paired comparisons. The draws of block b equal those of world b in a
+    simulator with ``num_worlds / episode_group`` worlds, the same seed and a group of 1."""
 
     def __post_init__(self):
         super().__post_init__()
         if self.num_worlds < 1:
             raise ValueError(f"SimConfig.num_worlds must be >= 1, got {self.num_worlds}")
+        if self.episode_group < 1 or self.num_worlds % self.episode_group:
+            raise ValueError(
+                f"SimConfig.episode_group must be >= 1 and divide num_worlds ({self.num_worlds}), got {self.episode_group}"
+            )
         if self.contacts_per_world is None:
             self.contacts_per_world = 256 if "mesh" in self.object.types else 64
 
@@ -527,10 +536,19 @@ class HandSimulator:
                 got = f"{mask.dtype} {tuple(mask.shape)}" if isinstance(mask, torch.Tensor) else type(mask).__name__
                 raise ValueError(f"reset mask must be a bool tensor with {n} entries (one per world), got {got}")
             self._t_reset_mask.copy_(mask.reshape(n))
-        g = self.generator
-        self._t_pick.random_(0, len(self.cfg.object.types), generator=g)
-        self._t_uniform.uniform_(generator=g)
-        self._t_normal.normal_(generator=g)
+        g, k = self.generator, self.cfg.episode_group
+        if k == 1:
+            self._t_pick.random_(0, len(self.cfg.object.types), generator=g)
+            self._t_uniform.uniform_(generator=g)
+            self._t_normal.normal_(generator=g)
+        else:  # one draw per block of worlds, repeated over the block
+            b, dev = n // k, self.torch_device
+            pick = torch.randint(0, len(self.cfg.object.types), (b,), generator=g, device=dev, dtype=torch.int32)
+            uniform = torch.rand(b, self._t_uniform.shape[1], generator=g, device=dev)
+            normal = torch.randn(b, self._t_normal.shape[1], generator=g, device=dev)
+            self._t_pick.copy_(pick.repeat_interleave(k))
+            self._t_uniform.copy_(uniform.repeat_interleave(k, 0))
+            self._t_normal.copy_(normal.repeat_interleave(k, 0))
         jq, jqd, _, _, _ = self._views[id(self.state_0)]
         wp.launch(
             kernels.start_episodes,
