@@ -127,6 +127,35 @@ def test_open_meshes_are_refused_unless_their_convex_hull_is_asked_for():
     assert hull.is_watertight and hull.volume == pytest.approx(0.04**3, rel=1e-6)
 
 
+def test_a_point_set_stands_for_its_convex_hull(tmp_path, capsys):
+    """A point cloud (in memory or as a file, e.g. a scan) is simulated as the convex hull of its
+    points; points that span no volume are refused with the count."""
+    import trimesh
+
+    from forcegrip_rl.recipes.sources import mesh_object_overrides
+
+    corners = trimesh.creation.box(extents=(0.03, 0.05, 0.04)).vertices
+    inside = np.random.default_rng(0).uniform(-0.01, 0.01, size=(40, 3))
+    points = np.concatenate([corners, inside])
+    hull = ObjectConfig(types=("mesh",), mesh=points).mesh
+    assert hull.is_watertight and hull.volume == pytest.approx(0.03 * 0.05 * 0.04, rel=1e-6)
+    path = tmp_path / "scan.ply"
+    trimesh.PointCloud(points).export(path)
+    overrides = mesh_object_overrides(path)
+    assert "48 points" in capsys.readouterr().err
+    cfg = ObjectConfig(**overrides)
+    assert cfg.mesh.volume == pytest.approx(hull.volume, rel=1e-6)
+    sim = HandSimulator(SimConfig(num_worlds=1, object=cfg))
+    assert sim.check_overflow() == 0
+    flat = points.copy()
+    flat[:, 2] = 0.0
+    with pytest.raises(ValueError, match="48 points span no volume"):
+        ObjectConfig(types=("mesh",), mesh=flat)
+    trimesh.PointCloud(flat).export(tmp_path / "flat.ply")
+    with pytest.raises(ValueError, match="flat.ply: its 48 points span no volume"):
+        ObjectConfig(types=("mesh",), mesh_file=str(tmp_path / "flat.ply"))
+
+
 def test_play_takes_a_mesh_file_as_the_object(tmp_path, capsys):
     import json
 

@@ -50,23 +50,27 @@ SCRIPTED = "scripted"
 
 OBJECTS = ("random", "sphere", "box", "cylinder", "can")
 """Object choices of ``play`` and ``view``: the training mix, one primitive, or the upright can."""
-MESH_SUFFIXES = (".obj", ".stl", ".ply", ".off", ".glb", ".gltf")
-"""Mesh files ``play --object PATH`` reads (with trimesh; metres)."""
+MESH_SUFFIXES = (".obj", ".stl", ".ply", ".off", ".glb", ".gltf", ".xyz")
+"""Mesh files ``play --object PATH`` reads (with trimesh; metres); a file of points only stands for
+their convex hull."""
 
 
 def mesh_object_overrides(path: str | Path) -> dict[str, Any]:
     """``ObjectConfig`` fields that make the mesh file ``path`` (metres) every world's object: the
-    file, and its convex hull when the surface is not closed (said in a note); a clear error for a
-    missing or unreadable file, an empty mesh, or one larger than 50 cm (a file in mm, most likely)."""
+    file, and its convex hull when the surface is not closed or the file holds points only (said in a
+    note); a clear error for a missing or unreadable file, an empty mesh, or one larger than 50 cm (a
+    file in mm, most likely)."""
+    from forcegrip_rl.runs import notice
+
     try:
         mesh = load_mesh_file(path)
     except ValueError as err:
         raise ConfigError(f"--object {err}") from None
     hull = not mesh.is_watertight
     if hull:
-        from forcegrip_rl.runs import notice
-
         notice(f"{Path(path).name} is not a closed surface: using its convex hull")
+    elif "forcegrip_points" in mesh.metadata:
+        notice(f"{Path(path).name} holds {mesh.metadata['forcegrip_points']} points and no surface: using their convex hull")
     return {"types": ["mesh"], "mesh_file": str(path), "mesh_convex_hull": hull}
 
 

@@ -27,6 +27,7 @@ __all__ = [
     "add_object",
     "bounding_radius",
     "load_mesh_file",
+    "points_hull",
     "object_inertia",
     "object_sampling",
     "principal_frame_mesh",
@@ -71,7 +72,8 @@ class ObjectConfig:
     """If set, every object has exactly this size [m] (see module docstring) instead of a random scale."""
     mesh: object | None = field(default=None, repr=False, metadata={"rebuilt_from": "mesh_file"})
     """Optional ``trimesh.Trimesh`` (metres) used when ``types`` contains ``"mesh"``. It must be
-    watertight (or ``mesh_convex_hull``); it is moved into its principal frame (centre of mass at
+    watertight (or ``mesh_convex_hull``); a point set (``trimesh.PointCloud`` or an (M, 3) array)
+    stands for its convex hull. It is moved into its principal frame (centre of mass at
     the origin, principal axes along x/y/z), which is the object frame from then on, so the body's
     centre of mass and full inertia (at ``mass``) are the mesh's own. Not saved with a config: it is
     rebuilt from ``mesh_file``, and a saved config refuses a mesh given without one."""
@@ -107,9 +109,11 @@ MAX_MESH_EXTENT = 0.5
 
 
 def load_mesh_file(path) -> object:
-    """The ``trimesh.Trimesh`` of the mesh file ``path`` (metres), as it is in the file. A
-    ValueError naming the file for a missing or unreadable file, one without triangles, or one
-    larger than :data:`MAX_MESH_EXTENT` (a file in millimetres, most likely)."""
+    """The ``trimesh.Trimesh`` of the mesh file ``path`` (metres), as it is in the file; for a file of
+    points only (a point cloud: .ply, .xyz, ...) the convex hull of its points, marked
+    ``metadata["forcegrip_points"]`` = their count. A ValueError naming the file for a missing or
+    unreadable file, one without triangles or points spanning a volume, or one larger than
+    :data:`MAX_MESH_EXTENT` (a file in millimetres, most likely)."""
     import trimesh
 
     path = Path(path)
@@ -117,23 +121,55 @@ def load_mesh_file(path) -> object:
         raise ValueError(f"{path}: no such mesh file")
     try:
         mesh = trimesh.load(path, force="mesh")
+        if isinstance(mesh, trimesh.Trimesh) and len(mesh.faces) == 0:
+            loaded = trimesh.load(path)  # force="mesh" drops a point cloud's points
+            if isinstance(loaded, trimesh.PointCloud):
+                mesh = points_hull(np.asarray(loaded.vertices), str(path))
+    except ValueError:
+        raise
     except Exception as err:  # trimesh raises many kinds for a bad file
         raise ValueError(f"{path}: not a readable mesh ({err})") from None
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-        raise ValueError(f"{path}: the file holds no triangles")
+        raise ValueError(f"{path}: the file holds no triangles and no points")
     if float(mesh.extents.max()) > MAX_MESH_EXTENT:
         raise ValueError(f"{path}: {mesh.extents.max():.3g} m across; meshes are read in metres (a file in mm?)")
     return mesh
 
 
+def points_hull(points: np.ndarray, name: str = "the points") -> object:
+    """The convex hull (a watertight ``trimesh.Trimesh``) of ``points`` (M, 3) [m], marked
+    ``metadata["forcegrip_points"] = M``; a ValueError when they span no volume (fewer than 4, or
+    all in one plane)."""
+    import trimesh
+
+    points = np.asarray(points, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ValueError(f"{name}: points must be an (M, 3) array, got shape {points.shape}")
+    hull = None
+    with np.errstate(invalid="ignore", divide="ignore"):  # a flat hull's mass properties divide by 0
+        if len(points) >= 4 and np.isfinite(points).all():
+            try:
+                hull = trimesh.convex.convex_hull(points)
+            except Exception:  # Qhull's errors for degenerate input
+                hull = None
+        flat = hull is None or len(hull.faces) == 0 or not hull.volume > 1e-12
+    if flat:
+        raise ValueError(f"{name}: its {len(points)} points span no volume (a hull needs 4 finite points not in one plane)")
+    hull.metadata["forcegrip_points"] = len(points)
+    return hull
+
+
 def principal_frame_mesh(mesh, convex_hull: bool = False):
-    """A copy of the ``trimesh.Trimesh`` ``mesh`` (or of its convex hull) moved so that its centre
+    """A copy of the ``trimesh.Trimesh`` ``mesh`` (or of its convex hull; a point set gives the hull
+    of its points) moved so that its centre
     of mass is at the origin and its principal axes of inertia lie along x, y, z. Raises a
     ValueError for a mesh that is not a watertight solid (unless ``convex_hull``)."""
     import trimesh
 
+    if isinstance(mesh, (trimesh.PointCloud, np.ndarray)):
+        mesh = points_hull(np.asarray(getattr(mesh, "vertices", mesh)), "ObjectConfig.mesh")
     if not isinstance(mesh, trimesh.Trimesh):
-        raise ValueError(f"ObjectConfig.mesh must be a trimesh.Trimesh, got {type(mesh).__name__}")
+        raise ValueError(f"ObjectConfig.mesh must be a trimesh.Trimesh or a point set, got {type(mesh).__name__}")
     if getattr(mesh, "_forcegrip_principal", False):
         return mesh
     m = mesh.convex_hull if convex_hull else mesh.copy()
