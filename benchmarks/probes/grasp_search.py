@@ -16,7 +16,7 @@ Controller, per world, with the parameters p of its candidate:
   0.4 s of the hold, so the search can also place the hand relative to the object.
 Holding: the object within 10 cm of where it sat (wrist frame) at the release.
 
-    python grasp_search.py E=8 K=32 gens=5 mode=pd [objects=training|can] [seed=3]
+    python grasp_search.py E=8 K=32 gens=5 mode=pd [objects=training|can] [seed=3] [device=cuda]
 """
 
 import sys
@@ -40,7 +40,7 @@ args = dict(a.split("=") for a in sys.argv[1:])
 E, K = int(args.get("E", 8)), int(args.get("K", 32))
 objects, seed, gens = args.get("objects", "training"), int(args.get("seed", 3)), int(args.get("gens", 5))
 mode, beta, gain, shift = args.get("mode", "pd"), float(args.get("beta", 0.5)), float(args.get("gain", 0.1)), float(args.get("shift", 0.03))
-profile = args.get("profile", "ramp")
+profile, device = args.get("profile", "ramp"), args.get("device", "cpu")
 P = {"syn": 23, "pd": 28, "pdw": 31}[mode]
 POLICY_HOLD = torch.tensor(  # the shipped C1 policy's mean action during the hold (grasp_cem.py's start)
     [-0.44, -0.67, -0.05, -0.24, -0.14, -0.11, -0.41, -0.19, 0.02, -0.02, -0.28, 0.31]
@@ -74,7 +74,7 @@ PROFILES = {"ramp": (ramp, 270), "staircase": (staircase, 360)}
 
 
 def act(sim, p, target):
-    cmd = torch.where(sim.held, 0.5, torch.full((p.shape[0],), max(0.5, target)))
+    cmd = torch.where(sim.held, 0.5, torch.full((p.shape[0],), max(0.5, target), device=p.device))
     err = cmd - sim.grip_kgf
     w = p[:, :23]
     if mode == "syn":
@@ -89,7 +89,7 @@ def act(sim, p, target):
 
 def rollout(sim, p, f, T):
     n = p.shape[0]
-    held, err_sum, grips = torch.ones(n, dtype=torch.bool), torch.zeros(n), []
+    held, err_sum, grips = torch.ones(n, dtype=torch.bool, device=p.device), torch.zeros(n, device=p.device), []
     p0, q0, ref = sim.wrist_pos_w.clone(), sim.wrist_quat_w.clone(), sim.object_pos.clone()
     for t in range(T):
         if mode == "pdw" and t < 12:
@@ -106,14 +106,16 @@ def rollout(sim, p, f, T):
 
 t0 = time.time()
 obj = ObjectConfig(**SETS[objects])
-search = HandSimulator(SimConfig(num_worlds=E * K, seed=seed, episode_group=K, object=obj))
-rng = torch.Generator().manual_seed(seed)
-mu = torch.cat([POLICY_HOLD, torch.zeros(P - 23)]).expand(E, P).clone()
-sd = torch.full((E, P), 0.4)
-best, best_score = mu.clone(), torch.full((E,), -1e9)
+search = HandSimulator(SimConfig(num_worlds=E * K, seed=seed, episode_group=K, object=obj, device=device))
+dev = search.torch_device
+DIGIT_OF_DOF, CAPSULE_OF_DIGIT, POLICY_HOLD = DIGIT_OF_DOF.to(dev), CAPSULE_OF_DIGIT.to(dev), POLICY_HOLD.to(dev)
+rng = torch.Generator(device=dev).manual_seed(seed)
+mu = torch.cat([POLICY_HOLD, torch.zeros(P - 23, device=dev)]).expand(E, P).clone()
+sd = torch.full((E, P), 0.4, device=dev)
+best, best_score = mu.clone(), torch.full((E,), -1e9, device=dev)
 f, T = PROFILES[profile]
 for g in range(gens):
-    W = (mu[:, None] + sd[:, None] * torch.randn(E, K, P, generator=rng)).clamp(-1, 1)
+    W = (mu[:, None] + sd[:, None] * torch.randn(E, K, P, generator=rng, device=dev)).clamp(-1, 1)
     W[:, 0] = best
     search.generator.manual_seed(seed)  # the same scenes again
     search.reset()
@@ -122,12 +124,12 @@ for g in range(gens):
     top, at = score.max(1)
     better = top > best_score
     best_score = torch.where(better, top, best_score)
-    best[better] = W[torch.arange(E), at][better]
+    best[better] = W[torch.arange(E, device=dev), at][better]
     elite = torch.gather(W, 1, score.argsort(1, descending=True)[:, :6, None].expand(-1, -1, P))
     mu, sd = 0.7 * elite.mean(1) + 0.3 * mu, (0.7 * elite.std(1) + 0.3 * sd).clamp_min(0.05)
     print(f"generation {g}: candidates holding {held.float().mean():.3f}, episodes with a holding candidate so far "
           f"{(best_score > 500).float().mean():.3f} ({time.time() - t0:.0f} s)", flush=True)
-run = HandSimulator(SimConfig(num_worlds=E, seed=seed, object=obj))
+run = HandSimulator(SimConfig(num_worlds=E, seed=seed, object=obj, device=device))
 assert torch.equal(run.object_size, search.object_size[::K]), "the executed scenes differ from the searched ones"
 held, _, G = rollout(run, best, staircase, 360)
 errs, tt, gg = [], [], []
@@ -138,5 +140,6 @@ for k in range(11):
     gg.append(g.flatten())
 t_, g_ = torch.cat(tt), torch.cat(gg)
 r = float(torch.corrcoef(torch.stack([t_, g_]))[0, 1]) if g_.numel() > 2 else None
-print(f"staircase: holding {held.float().mean():.3f} (searched: {(best_score > 500).tolist()}, executed: {held.tolist()})")
+found = best_score > 500
+print(f"staircase: holding {held.float().mean():.3f}; searched {found.float().mean():.3f}, of which executed {held[found].float().mean():.3f}")
 print(f"median |grip - 10 u| per level (kgf): {errs}, r = {r}, {time.time() - t0:.0f} s")
