@@ -10,14 +10,16 @@
 # non-zero if any variant failed.
 # SYNTH=1 times the update alone on synthetic rollouts (train_throughput.py --synthetic: no env, so
 # nothing to compile; for a fresh machine with little device time left).
-#   [EPOCHS=2] [SYNTH=1] bash benchmarks/gpu_update_levers.sh [N] [VARIANT ...]   (base bf16 gvs8 mb2 gvsbf16 compile)
+# cl3d keeps the global-voxel convolutions channels-last (model.gvs_channels_last: no layout transposes),
+# cl3dbf16 the same with gvs_bf16.
+#   [EPOCHS=2] [SYNTH=1] bash benchmarks/gpu_update_levers.sh [N] [VARIANT ...]   (base bf16 gvs8 mb2 gvsbf16 compile cl3d cl3dbf16)
 set -uo pipefail
 n=${1:-8192}
 if ! [[ $n =~ ^[0-9]+$ ]]; then echo "gpu_update_levers: N must be a number of worlds, got '$n'" >&2; exit 2; fi
 shift || true
-variants=${*:-base gvsbf16 bf16 gvs8 compile}
+variants=${*:-base cl3d gvsbf16 cl3dbf16}
 for v in $variants; do
-  case $v in base | bf16 | gvs8 | mb2 | gvsbf16 | compile) ;; *) echo "gpu_update_levers: unknown variant '$v' (base, bf16, gvs8, mb2, gvsbf16, compile)" >&2; exit 2 ;; esac
+  case $v in base | bf16 | gvs8 | mb2 | gvsbf16 | compile | cl3d | cl3dbf16) ;; *) echo "gpu_update_levers: unknown variant '$v' (base, bf16, gvs8, mb2, gvsbf16, compile, cl3d, cl3dbf16)" >&2; exit 2 ;; esac
 done
 synth=()
 [ "${SYNTH:-0}" = 1 ] && synth=(--synthetic)
@@ -36,6 +38,8 @@ for v in $variants; do
     mb2) run --minibatches 2 ;;
     gvsbf16) run --model gvs_bf16=True ;;
     compile) run --compile ;;
+    cl3d) run --model gvs_channels_last=True ;;
+    cl3dbf16) run --model gvs_channels_last=True --model gvs_bf16=True ;;
   esac
 done >/tmp/levers_log.txt 2>&1
 tail -c 1500 /tmp/levers_log.txt

@@ -154,6 +154,38 @@ def test_gvs_bf16_runs_the_convolutions_in_bfloat16_and_keeps_float32_elsewhere(
     assert all(p.grad is not None and p.grad.dtype == torch.float32 for p in bf16.parameters())
 
 
+def test_gvs_channels_last_is_a_layout_not_another_function():
+    """The channels-last global-voxel CNN keeps its weights and activations channels-last and
+    computes the default layout's function with the default layout's state dict (checkpoints pass
+    between the two)."""
+    from forcegrip_rl.deploy import FlatPolicy
+    from forcegrip_rl.models import GlobalVoxelEncoder
+
+    torch.manual_seed(0)
+    dense = GlobalVoxelEncoder((9, 5, 10), (4, 8), 16, torch.nn.ELU)
+    last = GlobalVoxelEncoder((9, 5, 10), (4, 8), 16, torch.nn.ELU, channels_last=True)
+    last.load_state_dict(dense.state_dict())
+    cl = torch.channels_last_3d
+    assert last.conv[0].weight.is_contiguous(memory_format=cl) and not last.conv[2].weight.is_contiguous()
+    seen = []
+    last.conv[2].register_forward_hook(lambda m, i, o: seen.append(o.is_contiguous(memory_format=cl)))
+    grid = torch.rand(6, 9, 5, 10)
+    a, b = dense(grid), last(grid)
+    assert seen == [True]
+    torch.testing.assert_close(b, a, atol=1e-5, rtol=1e-5)
+    b.sum().backward()
+    a.sum().backward()
+    for (name, p), q in zip(last.named_parameters(), dense.parameters()):
+        torch.testing.assert_close(p.grad, q.grad, atol=1e-4, rtol=1e-4, msg=name)
+    agent = make_agent(ModelConfig(**{**SMALL.__dict__, "gvs_channels_last": True}))
+    assert agent.critic.module.encoder.gvs.conv[0].weight.is_contiguous(memory_format=cl)
+    plain = make_agent(SMALL)
+    plain.load_state_dict(agent.state_dict())
+    flat = FlatPolicy(agent)  # the export's copy is in the default layout (ONNX has no memory formats)
+    assert flat.net.encoder.gvs.conv[2].weight.is_contiguous()
+    assert agent.policy_net.encoder.gvs.conv[2].weight.is_contiguous(memory_format=cl)
+
+
 def test_gvs_bf16_is_a_model_setting_and_the_export_is_float32():
     from forcegrip_rl.deploy import FlatPolicy
 

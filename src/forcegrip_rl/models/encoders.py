@@ -59,6 +59,10 @@ class GlobalVoxelEncoder(nn.Module):
     conv with ``channels[-1]`` filters (9x5x10 -> 5x3x5), flatten, linear to ``out_features``.
     ``bf16``: the convolutions run under bfloat16 autocast (their output is cast back to float32
     before the linear layer; parameters and gradients stay float32).
+    ``channels_last``: the convolutions' weights and activations are kept channels-last
+    (``torch.channels_last_3d``, the layout cuDNN's 3D kernels compute in, so it need not transpose
+    around every convolution and its gradient); the same function and state dict as the default
+    layout (the flatten before the linear layer reads channels first either way).
     """
 
     def __init__(
@@ -68,25 +72,30 @@ class GlobalVoxelEncoder(nn.Module):
         out_features: int,
         activation: type[nn.Module],
         bf16: bool = False,
+        channels_last: bool = False,
     ):
         super().__init__()
         self.grid_shape = tuple(grid_shape)
         self.out_features = out_features
         self.bf16 = bf16
+        self.memory_format = torch.channels_last_3d if channels_last else torch.contiguous_format
         layers: list[nn.Module] = []
         in_ch = 1
         for i, ch in enumerate(channels):
             stride = 2 if i == len(channels) - 1 else 1
             layers += [nn.Conv3d(in_ch, ch, kernel_size=3, stride=stride, padding=1), activation()]
             in_ch = ch
-        self.conv = nn.Sequential(*layers)
+        self.conv = nn.Sequential(*layers).to(memory_format=self.memory_format)
         reduced = [(n - 1) // 2 + 1 for n in self.grid_shape]
         self.proj = nn.Sequential(nn.Linear(in_ch * reduced[0] * reduced[1] * reduced[2], out_features), activation())
 
     def forward(self, grid: torch.Tensor) -> torch.Tensor:
         batch = grid.shape[:-3]
         with torch.autocast(grid.device.type, dtype=torch.bfloat16, enabled=self.bf16):
-            x = self.conv(grid.reshape(-1, 1, *self.grid_shape))
+            x = grid.reshape(-1, 1, *self.grid_shape)
+            if self.memory_format is not torch.contiguous_format:  # (a traced no-op copy would reach ONNX)
+                x = x.contiguous(memory_format=self.memory_format)
+            x = self.conv(x)
         return self.proj(x.float().flatten(1)).reshape(*batch, self.out_features)
 
 
@@ -129,6 +138,7 @@ class ObservationEncoder(nn.Module):
         hand_widths, object_widths, task_widths: MLP layer widths of the hand, object and task encoders.
         gvs_channels, gvs_features: conv channels and output width of :class:`GlobalVoxelEncoder`.
         gvs_bf16: its convolutions under bfloat16 autocast.
+        gvs_channels_last: its convolutions in the channels-last layout.
         lvs_grid_features, lvs_features: per-grid and output widths of :class:`LocalVoxelEncoder`.
         activation: key of :data:`ACTIVATIONS`.
         el_off: EL-off ablation: no hand/object/task encoders, their raw vectors are concatenated.
@@ -144,6 +154,7 @@ class ObservationEncoder(nn.Module):
         gvs_channels: Sequence[int],
         gvs_features: int,
         gvs_bf16: bool = False,
+        gvs_channels_last: bool = False,
         lvs_grid_features: int,
         lvs_features: int,
         activation: str,
@@ -161,7 +172,9 @@ class ObservationEncoder(nn.Module):
             self.object = VectorEncoder(sizes["object"], object_widths, act)
             self.task = VectorEncoder(sizes["task"], task_widths, act)
             low_dim = hand_widths[-1] + object_widths[-1] + task_widths[-1]
-        self.gvs = GlobalVoxelEncoder(spec.gvs_shape, gvs_channels, gvs_features, act, bf16=gvs_bf16)
+        self.gvs = GlobalVoxelEncoder(
+            spec.gvs_shape, gvs_channels, gvs_features, act, bf16=gvs_bf16, channels_last=gvs_channels_last
+        )
         self.lvs = LocalVoxelEncoder(spec.lvs_shapes, lvs_grid_features, lvs_features, act)
         self.out_features = low_dim + gvs_features + lvs_features
 

@@ -76,6 +76,10 @@ class ModelConfig:
     """Run the global voxel CNN's convolutions (most of the networks' multiply-adds) under bfloat16
     autocast; its output, the other layers, parameters and gradients stay float32 (and an exported
     ONNX graph is float32 throughout). A throughput lever, off until a same-seed learning check."""
+    gvs_channels_last: bool = False
+    """Keep the global voxel CNN's weights and activations channels-last (``torch.channels_last_3d``):
+    the same function and checkpoints, another memory layout (cuDNN transposed the default one around
+    every convolution: 0.33 s of a 2.0 s update at 8192 envs on an H100). A throughput lever."""
     lvs_grid_features: int = 16
     """Embedding width of each of the 17 local voxel grids."""
     lvs_features: int = 128
@@ -159,6 +163,8 @@ class ObsNormalizer(TensorDictModuleBase):
     def __init__(self, sizes: dict[str, int], clip: float):
         super().__init__()
         self.clip = clip
+        self.sizes = dict(sizes)
+        """Width of each normalized observation group (its key -> size)."""
         self.stats = nn.ModuleDict({name: RunningMeanStd(size) for name, size in sizes.items()})
         self.in_keys = [OBS_KEYS[name] for name in sizes]
         self.out_keys = [NORMALIZED_KEYS[name] for name in sizes]
@@ -212,6 +218,7 @@ class _Net(nn.Module):
             gvs_channels=cfg.gvs_channels,
             gvs_features=cfg.gvs_features,
             gvs_bf16=cfg.gvs_bf16,
+            gvs_channels_last=cfg.gvs_channels_last,
             lvs_grid_features=cfg.lvs_grid_features,
             lvs_features=cfg.lvs_features,
             activation=cfg.activation,
