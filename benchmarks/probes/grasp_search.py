@@ -3,7 +3,8 @@
 Each of ``E`` episodes is simulated ``K`` times at once (``SimConfig.episode_group = K``: the K worlds of
 a block start the same scene). A cross-entropy search over the controller's parameters, per episode,
 scores each candidate on a trigger-independent test profile (``profile='ramp'``: 1 s grasp, 0 -> 10 kgf
-in 3 s, 1 s at 10 kgf, back to 0 in 3 s; holding first, then the mean |grip - command|). The best
+in 3 s, 1 s at 10 kgf, back to 0 in 3 s; ``profile='steps'``: 1 s grasp, steps of 2 kgf every 0.5 s to
+10 kgf, back to 0 in 2 s, 1 s at 0; holding first, then the mean |grip - command|). The best
 candidate of each episode is then executed on the grip-physics issue's staircase in a fresh simulator
 with E worlds and the same seed (the same scenes: block b = world b), wrist still after the hold.
 
@@ -70,7 +71,15 @@ def ramp(t):
     return 0.0
 
 
-PROFILES = {"ramp": (ramp, 270), "staircase": (staircase, 360)}
+def steps(t):  # 1 s grasp, 0, 2, .., 10 kgf for 0.5 s each, back to 0 in 2 s, 1 s at 0
+    if t < 30:
+        return 0.0
+    if t < 120:
+        return 2.0 * ((t - 30) // 15)
+    return max(0.0, 10.0 - 10.0 * (t - 120) / 60)
+
+
+PROFILES = {"ramp": (ramp, 270), "steps": (steps, 210), "staircase": (staircase, 360)}
 
 
 def act(sim, p, target):
