@@ -29,7 +29,7 @@ import warp as wp
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from grip_range import SETS
-from probe_common import move_wrist
+from probe_common import move_wrist, staircase_summary
 
 from forcegrip_rl.control import DIGIT_CAPSULES, DIGIT_DOFS
 from forcegrip_rl.sim.objects import ObjectConfig
@@ -141,14 +141,7 @@ for g in range(gens):
 run = HandSimulator(SimConfig(num_worlds=E, seed=seed, object=obj, device=device))
 assert torch.equal(run.object_size, search.object_size[::K]), "the executed scenes differ from the searched ones"
 held, _, G = rollout(run, best, staircase, 360)
-errs, tt, gg = [], [], []
-for k in range(11):
-    g = G[30 + 30 * k + 9 : 30 + 30 * (k + 1)][:, held]
-    errs.append(round(float((g - k).abs().median()), 2) if g.numel() else None)
-    tt.append(torch.full_like(g, float(k)).flatten())
-    gg.append(g.flatten())
-t_, g_ = torch.cat(tt), torch.cat(gg)
-r = float(torch.corrcoef(torch.stack([t_, g_]))[0, 1]) if g_.numel() > 2 else None
+errs, r = staircase_summary(list(G.cpu()), held.cpu(), release=0)  # levels from 1 s after the start
 found = best_score > 500
 print(f"staircase: holding {held.float().mean():.3f}; searched {found.float().mean():.3f}, of which executed {held[found].float().mean():.3f}")
 print(f"median |grip - 10 u| per level (kgf): {errs}, r = {r}, {time.time() - t0:.0f} s")

@@ -78,7 +78,7 @@ class FlatPolicy(nn.Module):
         # nor memory formats): the same network built without those levers, with the agent's weights
         plain = dataclasses.replace(agent.cfg, gvs_bf16=False, gvs_channels_last=False)
         self.net = type(agent.policy_net)(plain, agent.normalizer.sizes)
-        self.net.load_state_dict({k: v.detach().cpu().contiguous() for k, v in agent.policy_net.state_dict().items()})
+        self.net.load_state_dict(agent.policy_net.state_dict())  # copied into the net's own (CPU, default) layout
         self.gvs_shape = tuple(load_hand_spec().gvs_shape)
         self.register_buffer(
             "sign", torch.where(unity_x_mask(), -1.0, 1.0) if frame == "unity" else torch.ones(FLAT_SIZE)

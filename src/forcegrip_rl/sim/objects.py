@@ -121,14 +121,12 @@ def load_mesh_file(path) -> object:
         raise ValueError(f"{path}: no such mesh file")
     try:
         mesh = trimesh.load(path, force="mesh")
-        if isinstance(mesh, trimesh.Trimesh) and len(mesh.faces) == 0:
-            loaded = trimesh.load(path)  # force="mesh" drops a point cloud's points
-            if isinstance(loaded, trimesh.PointCloud):
-                mesh = points_hull(np.asarray(loaded.vertices), str(path))
-    except ValueError:
-        raise
+        empty = isinstance(mesh, trimesh.Trimesh) and len(mesh.faces) == 0
+        loaded = trimesh.load(path) if empty else None  # force="mesh" drops a point cloud's points
     except Exception as err:  # trimesh raises many kinds for a bad file
         raise ValueError(f"{path}: not a readable mesh ({err})") from None
+    if isinstance(loaded, trimesh.PointCloud):
+        mesh = points_hull(np.asarray(loaded.vertices), str(path))
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise ValueError(f"{path}: the file holds no triangles and no points")
     if float(mesh.extents.max()) > MAX_MESH_EXTENT:
