@@ -223,7 +223,7 @@ def toward(qdes):
     return ((qdes - sim.dof_target) / md).clamp(-1, 1)
 
 
-KE = 3.0  # the drives' stiffness [N m / rad]
+KE = sim.cfg.hand.drive_ke  # the drives' stiffness [N m / rad]
 ki = kw.get("ki", 0.05)  # integral of the grip error [kgf per kgf per decision]
 lT = quat_apply_inv(quat, (tp_w + r_T)[:, None] * n_w)
 lF = [quat_apply_inv(quat, offs_w[:, j] - (tm_w[:, j] + rF_w[:, j])[:, None] * n_w) for j in range(M)]
