@@ -11,15 +11,16 @@
 # SYNTH=1 times the update alone on synthetic rollouts (train_throughput.py --synthetic: no env, so
 # nothing to compile; for a fresh machine with little device time left).
 # cl3d keeps the global-voxel convolutions channels-last (model.gvs_channels_last: no layout transposes),
-# cl3dbf16 the same with gvs_bf16.
-#   [EPOCHS=2] [SYNTH=1] bash benchmarks/gpu_update_levers.sh [N] [VARIANT ...]   (base bf16 gvs8 mb2 gvsbf16 compile cl3d cl3dbf16)
+# cl3dbf16 the same with gvs_bf16. im2col computes them as matrix products of their patches
+# (model.gvs_im2col: no cuDNN convolution), im2colbf16 the same with gvs_bf16.
+#   [EPOCHS=2] [SYNTH=1] bash benchmarks/gpu_update_levers.sh [N] [VARIANT ...]   (base bf16 gvs8 mb2 gvsbf16 compile cl3d cl3dbf16 im2col im2colbf16)
 set -uo pipefail
 n=${1:-8192}
 if ! [[ $n =~ ^[0-9]+$ ]]; then echo "gpu_update_levers: N must be a number of worlds, got '$n'" >&2; exit 2; fi
 shift || true
-variants=${*:-base cl3d gvsbf16 cl3dbf16}
+variants=${*:-base im2col cl3d im2colbf16 gvsbf16 cl3dbf16}
 for v in $variants; do
-  case $v in base | bf16 | gvs8 | mb2 | gvsbf16 | compile | cl3d | cl3dbf16) ;; *) echo "gpu_update_levers: unknown variant '$v' (base, bf16, gvs8, mb2, gvsbf16, compile, cl3d, cl3dbf16)" >&2; exit 2 ;; esac
+  case $v in base | bf16 | gvs8 | mb2 | gvsbf16 | compile | cl3d | cl3dbf16 | im2col | im2colbf16) ;; *) echo "gpu_update_levers: unknown variant '$v' (base, bf16, gvs8, mb2, gvsbf16, compile, cl3d, cl3dbf16, im2col, im2colbf16)" >&2; exit 2 ;; esac
 done
 synth=()
 [ "${SYNTH:-0}" = 1 ] && synth=(--synthetic)
@@ -40,6 +41,8 @@ for v in $variants; do
     compile) run --compile ;;
     cl3d) run --model gvs_channels_last=True ;;
     cl3dbf16) run --model gvs_channels_last=True --model gvs_bf16=True ;;
+    im2col) run --model gvs_im2col=True ;;
+    im2colbf16) run --model gvs_im2col=True --model gvs_bf16=True ;;
   esac
 done >/tmp/levers_log.txt 2>&1
 tail -c 1500 /tmp/levers_log.txt

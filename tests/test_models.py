@@ -186,6 +186,35 @@ def test_gvs_channels_last_is_a_layout_not_another_function():
     assert agent.policy_net.encoder.gvs.conv[2].weight.is_contiguous(memory_format=cl)
 
 
+def test_gvs_im2col_computes_the_convolutions_function_and_gradients():
+    """The im2col global-voxel CNN (patches times weight, channels-last) gives the cuDNN/Conv3d layout's
+    output and every gradient (the grid's too: its patch backward) from the same state dict, for odd and
+    even grid sizes and stride 2; the exported copy is the plain network."""
+    from forcegrip_rl.deploy import FlatPolicy
+    from forcegrip_rl.models import GlobalVoxelEncoder
+
+    torch.manual_seed(0)
+    for shape, channels in (((9, 5, 10), (4, 8)), ((4, 7, 6), (3, 5, 6))):
+        dense = GlobalVoxelEncoder(shape, channels, 16, torch.nn.ELU)
+        gemm = GlobalVoxelEncoder(shape, channels, 16, torch.nn.ELU, im2col=True)
+        gemm.load_state_dict(dense.state_dict())
+        grid = torch.rand(2, 3, *shape)
+        g1, g2 = grid.clone().requires_grad_(), grid.clone().requires_grad_()
+        a, b = dense(g1), gemm(g2)
+        assert b.shape == a.shape == (2, 3, 16)
+        torch.testing.assert_close(b, a, atol=1e-5, rtol=1e-5)
+        weights = torch.randn_like(a)  # an uneven upstream gradient
+        (a * weights).sum().backward()
+        (b * weights).sum().backward()
+        torch.testing.assert_close(g2.grad, g1.grad, atol=1e-5, rtol=1e-4)
+        for (name, p), q in zip(gemm.named_parameters(), dense.parameters()):
+            torch.testing.assert_close(p.grad, q.grad, atol=1e-4, rtol=1e-4, msg=name)
+    with pytest.raises(ValueError, match="exclude each other"):
+        ModelConfig(gvs_im2col=True, gvs_channels_last=True)
+    agent = make_agent(ModelConfig(**{**SMALL.__dict__, "gvs_im2col": True}))
+    assert agent.policy_net.encoder.gvs.im2col and not FlatPolicy(agent).net.encoder.gvs.im2col
+
+
 def test_gvs_bf16_is_a_model_setting_and_the_export_is_float32():
     from forcegrip_rl.deploy import FlatPolicy
 

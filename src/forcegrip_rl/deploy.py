@@ -75,8 +75,9 @@ class FlatPolicy(nn.Module):
         self.clip = float(normalizer.clip)
         self.stats = copy.deepcopy(normalizer.stats).cpu()
         # the deployed graph is float32 in the default layout throughout (ONNX knows neither autocast
-        # nor memory formats): the same network built without those levers, with the agent's weights
-        plain = dataclasses.replace(agent.cfg, gvs_bf16=False, gvs_channels_last=False)
+        # nor memory formats, nor im2col's autograd function): the same network built without those
+        # levers, with the agent's weights
+        plain = dataclasses.replace(agent.cfg, gvs_bf16=False, gvs_channels_last=False, gvs_im2col=False)
         self.net = type(agent.policy_net)(plain, agent.normalizer.sizes)
         self.net.load_state_dict(agent.policy_net.state_dict())  # copied into the net's own (CPU, default) layout
         self.gvs_shape = tuple(load_hand_spec().gvs_shape)

@@ -18,6 +18,7 @@ from collections.abc import Sequence
 
 import torch
 from torch import nn
+from torch.nn import functional as F
 from torchrl.modules import MLP
 
 from forcegrip_rl.assets import load_hand_spec
@@ -51,6 +52,40 @@ class VectorEncoder(nn.Module):
         return self.net(x)
 
 
+class _Patches3d(torch.autograd.Function):
+    """3x3x3 patches of a channels-last grid, zero-padded by 1: (B, D, H, W, C) -> (B, Do, Ho, Wo, 27, C)
+    at ``stride``, offsets in (depth, height, width) row-major order. The backward adds each offset's
+    gradient into one padded buffer in place (autograd's own backward of 27 slices would build 27
+    full-size zero tensors and sum them)."""
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor, stride: int) -> torch.Tensor:
+        d, h, w = x.shape[1:4]
+        out = [(n - 1) // stride + 1 for n in (d, h, w)]
+        ctx.stride, ctx.shape = stride, x.shape
+        xp = F.pad(x, (0, 0, 1, 1, 1, 1, 1, 1))
+        return torch.stack([xp[:, i:, j:, k:][:, : stride * out[0] : stride, : stride * out[1] : stride, : stride * out[2] : stride]
+                            for i in range(3) for j in range(3) for k in range(3)], dim=-2)  # fmt: skip
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):
+        s = ctx.stride
+        b, d, h, w, c = ctx.shape
+        out = grad.shape[1:4]
+        gp = grad.new_zeros(b, d + 2, h + 2, w + 2, c)
+        for n, (i, j, k) in enumerate((i, j, k) for i in range(3) for j in range(3) for k in range(3)):
+            gp[:, i : i + s * out[0] : s, j : j + s * out[1] : s, k : k + s * out[2] : s] += grad[..., n, :]
+        return gp[:, 1:-1, 1:-1, 1:-1], None
+
+
+def _conv3d_im2col(x: torch.Tensor, conv: nn.Conv3d) -> torch.Tensor:
+    """``conv`` (3x3x3, padding 1) on a channels-last grid (B, D, H, W, C) -> (B, Do, Ho, Wo, C_out) as one
+    matrix product of its patches with the weight (im2col)."""
+    patches = _Patches3d.apply(x, conv.stride[0])
+    weight = conv.weight.permute(0, 2, 3, 4, 1).flatten(1)  # (C_out, 27 C): offset-major, as the patches
+    return F.linear(patches.flatten(-2), weight, conv.bias)
+
+
 class GlobalVoxelEncoder(nn.Module):
     """Small 3D CNN over the wrist-mounted global voxel grid.
 
@@ -63,6 +98,9 @@ class GlobalVoxelEncoder(nn.Module):
     (``torch.channels_last_3d``, the layout cuDNN's 3D kernels compute in, so it need not transpose
     around every convolution and its gradient); the same function and state dict as the default
     layout (the flatten before the linear layer reads channels first either way).
+    ``im2col``: each convolution is computed as one matrix product of its 3x3x3 patches with its weight
+    (channels-last throughout, no cuDNN convolution), the same function and state dict: on a GPU the
+    grids are too small for cuDNN's 3D kernels to run near the hardware's rate.
     """
 
     def __init__(
@@ -73,11 +111,15 @@ class GlobalVoxelEncoder(nn.Module):
         activation: type[nn.Module],
         bf16: bool = False,
         channels_last: bool = False,
+        im2col: bool = False,
     ):
         super().__init__()
+        if channels_last and im2col:
+            raise ValueError("GlobalVoxelEncoder: channels_last and im2col exclude each other (im2col is channels-last)")
         self.grid_shape = tuple(grid_shape)
         self.out_features = out_features
         self.bf16 = bf16
+        self.im2col = im2col
         self.memory_format = torch.channels_last_3d if channels_last else torch.contiguous_format
         layers: list[nn.Module] = []
         in_ch = 1
@@ -91,12 +133,24 @@ class GlobalVoxelEncoder(nn.Module):
 
     def forward(self, grid: torch.Tensor) -> torch.Tensor:
         batch = grid.shape[:-3]
+        if self.im2col:
+            return self._forward_im2col(grid).reshape(*batch, self.out_features)
         with torch.autocast(grid.device.type, dtype=torch.bfloat16, enabled=self.bf16):
             x = grid.reshape(-1, 1, *self.grid_shape)
             if self.memory_format is not torch.contiguous_format:  # (a traced no-op copy would reach ONNX)
                 x = x.contiguous(memory_format=self.memory_format)
             x = self.conv(x)
         return self.proj(x.float().flatten(1)).reshape(*batch, self.out_features)
+
+    def _forward_im2col(self, grid: torch.Tensor) -> torch.Tensor:
+        with torch.autocast(grid.device.type, dtype=torch.bfloat16, enabled=self.bf16):
+            x = grid.reshape(-1, *self.grid_shape, 1)
+            for layer in self.conv:
+                x = _conv3d_im2col(x, layer) if isinstance(layer, nn.Conv3d) else layer(x)
+        linear = self.proj[0]  # its input columns are channels-first: read them in the patches' order
+        c = x.shape[-1]
+        weight = linear.weight.unflatten(1, (c, -1)).transpose(1, 2).flatten(1)
+        return self.proj[1](F.linear(x.float().flatten(1), weight, linear.bias))
 
 
 class LocalVoxelEncoder(nn.Module):
@@ -139,6 +193,7 @@ class ObservationEncoder(nn.Module):
         gvs_channels, gvs_features: conv channels and output width of :class:`GlobalVoxelEncoder`.
         gvs_bf16: its convolutions under bfloat16 autocast.
         gvs_channels_last: its convolutions in the channels-last layout.
+        gvs_im2col: its convolutions as matrix products of their patches.
         lvs_grid_features, lvs_features: per-grid and output widths of :class:`LocalVoxelEncoder`.
         activation: key of :data:`ACTIVATIONS`.
         el_off: EL-off ablation: no hand/object/task encoders, their raw vectors are concatenated.
@@ -155,6 +210,7 @@ class ObservationEncoder(nn.Module):
         gvs_features: int,
         gvs_bf16: bool = False,
         gvs_channels_last: bool = False,
+        gvs_im2col: bool = False,
         lvs_grid_features: int,
         lvs_features: int,
         activation: str,
@@ -173,7 +229,13 @@ class ObservationEncoder(nn.Module):
             self.task = VectorEncoder(sizes["task"], task_widths, act)
             low_dim = hand_widths[-1] + object_widths[-1] + task_widths[-1]
         self.gvs = GlobalVoxelEncoder(
-            spec.gvs_shape, gvs_channels, gvs_features, act, bf16=gvs_bf16, channels_last=gvs_channels_last
+            spec.gvs_shape,
+            gvs_channels,
+            gvs_features,
+            act,
+            bf16=gvs_bf16,
+            channels_last=gvs_channels_last,
+            im2col=gvs_im2col,
         )
         self.lvs = LocalVoxelEncoder(spec.lvs_shapes, lvs_grid_features, lvs_features, act)
         self.out_features = low_dim + gvs_features + lvs_features

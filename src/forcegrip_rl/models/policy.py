@@ -80,6 +80,11 @@ class ModelConfig:
     """Keep the global voxel CNN's weights and activations channels-last (``torch.channels_last_3d``):
     the same function and checkpoints, another memory layout (cuDNN transposed the default one around
     every convolution: 0.33 s of a 2.0 s update at 8192 envs on an H100). A throughput lever."""
+    gvs_im2col: bool = False
+    """Compute the global voxel CNN's convolutions as matrix products of their 3x3x3 patches (im2col,
+    channels-last) instead of cuDNN's Conv3d: the same function and checkpoints, another kernel (the
+    Conv3d backward was 1.05 s and cuDNN's layout transposes 0.33 s of a 2.0 s update at 8192 envs on
+    an H100). A throughput lever; excludes ``gvs_channels_last``."""
     lvs_grid_features: int = 16
     """Embedding width of each of the 17 local voxel grids."""
     lvs_features: int = 128
@@ -107,6 +112,8 @@ class ModelConfig:
         for name in ("gvs_features", "lvs_grid_features", "lvs_features"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"model.{name} must be positive, got {getattr(self, name)!r}")
+        if self.gvs_channels_last and self.gvs_im2col:
+            raise ValueError("model.gvs_channels_last and model.gvs_im2col exclude each other (im2col is channels-last)")
         if self.min_std <= 0 or self.obs_clip <= 0:
             raise ValueError("model.min_std and model.obs_clip must be positive")
 
@@ -219,6 +226,7 @@ class _Net(nn.Module):
             gvs_features=cfg.gvs_features,
             gvs_bf16=cfg.gvs_bf16,
             gvs_channels_last=cfg.gvs_channels_last,
+            gvs_im2col=cfg.gvs_im2col,
             lvs_grid_features=cfg.lvs_grid_features,
             lvs_features=cfg.lvs_features,
             activation=cfg.activation,
