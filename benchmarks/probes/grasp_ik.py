@@ -9,12 +9,15 @@ During the hold: a pre-grasp 2 cm out, then the contact; from then on the PD tar
 the commanded grip and the fingers with their shares of the other half (Jacobian-transpose force control
 through the drives), plus an integral of the grip error (``ki``). ``push="normal"`` pushes along the
 surface normal under each tip instead; ``follow=True`` moves the contact targets with the object after
-the release; ``after=N`` stops N decisions after the release (no staircase summary).
+the release; ``after=N`` stops N decisions after the release (no staircase summary). ``shift=D`` lets
+the IK also choose a wrist translation (each wrist-frame axis within +-D m, lightly penalised) that the
+wrist travels in the first ``move`` s (0.4) of the hold, so an object out of the pinch's reach is
+approached first; the wrist is still after the release.
 
 Diagnostics: ``diag=True`` (contact force per collider at the release), ``trace=W`` (world W around the
 release: MuJoCo contacts, their distance and constraint force, the object's velocity); ``simkw={...}``
 SimConfig overrides (e.g. ``{'substeps': 1, 'max_delta_deg': 1.25}`` to see single physics steps: the
-staircase timing then no longer holds), ``condim=4|6`` (MuJoCo's per-geom contact dimension), ``mass``.
+staircase timing then no longer holds), ``handkw={...}`` HandConfig overrides (``drive_ke``, ...), ``condim=4|6`` (MuJoCo's per-geom contact dimension), ``mass``.
 
     python grasp_ik.py worlds=16 axes='"normals"' partners="((1,2),(2,1),(2,3),(3,2))" seed=4
 """
@@ -30,7 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from grip_range import SETS
 from hand_fk import HandFK
-from probe_common import staircase_summary
+from probe_common import move_wrist, staircase_summary
 
 from forcegrip_rl.control import DIGIT_CAPSULES
 from forcegrip_rl.sim.rotations import quat_apply, quat_apply_inv
@@ -47,6 +50,7 @@ spread = kw.get("spread", 0.015)  # distance between neighbouring fingers' conta
 iters = kw.get("iters", 200)
 hold_kgf = kw.get("hold_kgf", 1.0)
 min_kgf = kw.get("min_kgf", 0.5)
+D = kw.get("shift", 0.0)  # largest wrist shift per wrist-frame axis the IK may plan for the hold [m]
 
 fk = HandFK()
 s = fk.s
@@ -87,12 +91,18 @@ def surface_along(c, quat, typ, size, n, origin=None):
     return (lo_ + hi_) / 2
 
 
-from forcegrip_rl.sim import HandSimulator, ObjectConfig, SimConfig
+from forcegrip_rl.sim import HandConfig, HandSimulator, ObjectConfig, SimConfig
 
 ocfg = {**SETS[objects], **({"mass": kw["mass"]} if "mass" in kw else {})}
+hand = HandConfig(**kw.get("handkw", {}))
 sim = HandSimulator(
     SimConfig(
-        num_worlds=W, seed=kw.get("seed", 777), object=ObjectConfig(**ocfg), hold_time=hold, **kw.get("simkw", {})
+        num_worlds=W,
+        seed=kw.get("seed", 777),
+        object=ObjectConfig(**ocfg),
+        hold_time=hold,
+        hand=hand,
+        **kw.get("simkw", {}),
     )
 )
 if "condim" in kw:
@@ -138,16 +148,22 @@ tip_cap = torch.as_tensor(TIP_CAPS)
 r_T, r_F = cap_r[4], cap_r[tip_cap[part]]  # (), (*B, M)
 
 
-def solve(depth, z_init=None):
-    """IK for tips at the surface minus ``depth`` [m] along the axis; returns q (*B, 23), residual (*B)."""
-    pT = cw + (t_plus + r_T - depth)[..., None] * n
-    pF = cw[..., None, :] + offs - (t_minus + r_F - depth)[..., None] * n[..., None, :]  # (*B, M, 3)
+def solve(depth, z_init=None, dw=None):
+    """IK for tips at the surface minus ``depth`` [m] along the axis; returns q (*B, 23), residual (*B),
+    loss, the solver's variables and the wrist shift dw (*B, 3) (wrist frame: the object then sits at
+    c - dw); with ``shift`` > 0 and no ``dw`` given the shift is solved for too (each axis within +-shift)."""
     base = q0[:, None, None].expand(*B, 23)
     z = (
         torch.logit(((base - lo) / (hi - lo)).clamp(1e-3, 1 - 1e-3)) if z_init is None else z_init.clone()
     ).requires_grad_(True)
-    opt = torch.optim.Adam([z], lr=0.08)
+    zd = torch.zeros(*B, 3, requires_grad=True)
+    solve_shift = dw is None and D > 0
+    opt = torch.optim.Adam([z, zd] if solve_shift else [z], lr=0.08)
     for _ in range(iters):
+        dws = D * torch.tanh(zd) if solve_shift else (torch.zeros(*B, 3) if dw is None else dw)
+        ce = cw - dws
+        pT = ce + (t_plus + r_T - depth)[..., None] * n
+        pF = ce[..., None, :] + offs - (t_minus + r_F - depth)[..., None] * n[..., None, :]  # (*B, M, 3)
         q = torch.where(free, lo + (hi - lo) * torch.sigmoid(z), base)
         Pb, Qb = fk.bodies(q)
         ends = Pb[..., cap_body, :] + quat_apply(Qb[..., cap_body, :], cap_b.expand(*B, 19, 3))
@@ -157,26 +173,32 @@ def solve(depth, z_init=None):
         # every other capsule point stays 2 mm out of the object; the partners' distal capsules are left
         # free and the thumb's is held out lightly except at its end point (the contacts)
         pts = Pb[..., cap_body, None, :] + quat_apply(Qb[..., cap_body, None, :], cap_pts.expand(*B, 19, 5, 3))
-        pl = quat_apply_inv(qw[..., None, None, :], pts - cw[..., None, None, :])
+        pl = quat_apply_inv(qw[..., None, None, :], pts - ce[..., None, None, :])
         sd = sdf_local(pl, tw[..., None, None], sw[..., None, None, :])
         pen = (cap_r[:, None] + 0.002 - sd).clamp_min(0)
         mask = torch.ones(*B, 19, 5)
         mask.scatter_(-2, tip_cap[part][..., None].expand(*B, M, 5), 0.0)
         mask[..., 4, :] = 0
-        loss = res + ((pen**2) * mask).sum((-1, -2)) + 0.2 * (pen[..., 4, :-1] ** 2).sum(-1)
+        loss = res + ((pen**2) * mask).sum((-1, -2)) + 0.2 * (pen[..., 4, :-1] ** 2).sum(-1) + 0.02 * (dws**2).sum(-1)
         opt.zero_grad()
         loss.sum().backward()
         opt.step()
-    return q.detach(), res.detach().sqrt(), loss.detach(), z.detach()
+    return q.detach(), res.detach().sqrt(), loss.detach(), z.detach(), dws.detach()
 
 
 t0 = time.time()
-q_grasp, res, loss, z = solve(0.0)
-q_pre, _, _, _ = solve(-0.02, z)
+q_grasp, res, loss, z, dw = solve(0.0)
+q_pre, _, _, _, _ = solve(-0.02, z, dw)
 print("IK s", round(time.time() - t0, 1))
 best = (loss + 1e3 * invalid[:, :, None]).view(W, -1).argmin(1)
 pick = lambda x: x.reshape(W, ndir * P, *x.shape[3:])[torch.arange(W), best]
 qg, qp = pick(q_grasp), pick(q_pre)
+dw_w = pick(dw)  # the wrist shift of each world's grasp (wrist frame) [m]
+c = c - dw_w  # where the object sits in the wrist frame once the wrist has moved
+ms = round(kw.get("move", 0.4) * 30)  # decisions of wrist travel at the start of the hold
+p0w, q0w = sim.wrist_pos_w.clone(), sim.wrist_quat_w.clone()
+if D > 0:
+    print("wrist shift cm median |.|", (dw_w.abs().median(0).values * 100).numpy().round(1), "max", round(float(dw_w.abs().max()) * 100, 1))
 print("best residual mm", (pick(res) * 1000).numpy().round(1), "loss", pick(loss).numpy().round(5))
 print("partner", pick(part).numpy(), "axis", (pick(n)).numpy().round(2)[:4])
 
@@ -232,6 +254,8 @@ qcur = qg.clone()
 for t in range(hs + kw.get("after", 12 * 30)):
     k = (t - hs) // 30 - 1
     target = torch.full((W,), 0.0 if k < 0 else 10.0 * min(k, 10) / 10).clamp_min(min_kgf)
+    if D > 0 and t < ms:
+        move_wrist(sim, p0w, q0w, dw_w, done=t, span=ms)
     if t < hs // 2:
         a = toward(qp)
     else:
@@ -268,6 +292,8 @@ for t in range(hs + kw.get("after", 12 * 30)):
             round(float(sim.contact_force.sum(1).norm(dim=-1).median() / 9.81), 3),
             "integ",
             integ.numpy().round(2)[:6],
+            "object off plan mm (max)",
+            round(float((sim.object_pos - c).norm(dim=1).max()) * 1000, 1),
         )
     if t == hs - 1 and kw.get("diag", False):
         f = sim.contact_force / 9.81
@@ -289,7 +315,7 @@ for t in range(hs + kw.get("after", 12 * 30)):
                 "tipT-c",
                 ((ends_of(sim.dof_pos)[w, :3] - sim.object_pos[w]) * 100).numpy().round(1),
                 "tipF-c",
-                ((ends_of(sim.dof_pos)[w, 3:] - sim.object_pos[w]) * 100).numpy().round(1),
+                ((ends_of(sim.dof_pos)[w, 3:].view(M, 3) - sim.object_pos[w]) * 100).numpy().round(1),
                 "tp,tm",
                 round(float(tp_w[w]) * 100, 1),
                 (tm_w[w] * 100).numpy().round(1),
@@ -347,7 +373,7 @@ for t in range(hs + kw.get("after", 12 * 30)):
             "tipT-obj mm",
             ((ends_of(sim.dof_pos)[w, :3] - sim.object_pos[w]) * 1000).numpy().round(1),
             "tipF-obj",
-            ((ends_of(sim.dof_pos)[w, 3:] - sim.object_pos[w]) * 1000).numpy().round(1),
+            ((ends_of(sim.dof_pos)[w, 3:].view(M, 3) - sim.object_pos[w]) * 1000).numpy().round(1),
             "tgt-q deg",
             ((sim.dof_target[w] - sim.dof_pos[w]) * 57.3).abs().max().numpy().round(1),
         )
@@ -366,7 +392,7 @@ for t in range(hs + kw.get("after", 12 * 30)):
         )
     grips.append(sim.grip_kgf.clone())
     if t >= hs and (t - hs) % 30 == 0:
-        hh = (sim.object_pos - sim.object_spawn_pos).norm(dim=1) < 0.1
+        hh = (sim.object_pos - c).norm(dim=1) < 0.1
         print(
             "sec",
             (t - hs) // 30,
@@ -377,6 +403,6 @@ for t in range(hs + kw.get("after", 12 * 30)):
         )
 if "after" in kw:  # a release study: no staircase summary
     sys.exit()
-h = (sim.object_pos - sim.object_spawn_pos).norm(dim=1) < 0.1
+h = (sim.object_pos - c).norm(dim=1) < 0.1
 errs, r = staircase_summary(grips, h, hs)
 print(kw, "holding", float(h.float().mean()), h.int().numpy(), "errs", errs, "r", r)
