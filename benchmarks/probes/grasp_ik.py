@@ -246,6 +246,8 @@ def toward(qdes):
 
 KE = sim.cfg.hand.drive_ke  # the drives' stiffness [N m / rad]
 ki = kw.get("ki", 0.05)  # integral of the grip error [kgf per kgf per decision]
+imax = kw.get("imax", 5.0)  # the integral's lower bound is -imax [kgf]
+fmin = kw.get("fmin", 0.0)  # least commanded push [kgf]; < 0 lets the tips back off a contact pose that squeezes alone
 lT = quat_apply_inv(quat, (tp_w + r_T)[:, None] * n_w)
 lF = [quat_apply_inv(quat, offs_w[:, j] - (tm_w[:, j] + rF_w[:, j])[:, None] * n_w) for j in range(M)]
 dT, dF = quat_apply_inv(quat, -n_w), quat_apply_inv(quat, n_w)  # push directions on the object, object frame
@@ -261,12 +263,12 @@ for t in range(hs + kw.get("after", 12 * 30)):
     else:
         cmd = torch.where(sim.held, torch.full((W,), hold_kgf), target)
         if t >= hs // 2 + 8:
-            integ = (integ + ki * (cmd - sim.grip_kgf)).clamp(-5, 10)
+            integ = (integ + ki * (cmd - sim.grip_kgf)).clamp(-imax, 10)
         cpos, cq = (sim.object_pos, sim.object_quat) if kw.get("follow", False) else (c, quat)
         pdes = torch.cat([cpos + quat_apply(cq, lT), *[cpos + quat_apply(cq, l) for l in lF]], -1)
         qcur = ik_step(qcur, pdes)
         _, J = jac(qcur)
-        f = ((cmd + integ).clamp_min(0) * 9.81 / 2) * (t >= hs // 2 + 8)
+        f = ((cmd + integ).clamp_min(fmin) * 9.81 / 2) * (t >= hs // 2 + 8)
         if kw.get("push", "axis") == "normal":  # along the surface normal under each tip (current pose)
             x_now = ends_of(sim.dof_pos)
             nrm = []
