@@ -10,14 +10,20 @@ Per object set (training primitives, each type alone, the evaluation can), with 
 - ``staircase``: after a 1 s grasp at 0 kgf, the target steps through 10 kgf x u for u = 0, 0.1, .., 1
   (1 s each); median |grip - target| per level after 0.3 s of settling (holding worlds), Pearson r
   of target vs grip over all those decisions, and the fraction still holding at the end.
+- ``pinch``: the same staircase with :class:`forcegrip_rl.pinch_control.PinchController` (an antipodal
+  pinch planned by kinematics, the wrist moving during a 1.5 s hold and still after it; holding: the
+  object within 10 cm of where the plan put it). Primitive objects only.
 
     python benchmarks/grip_range.py --worlds 16 --out grip_range.json [--set contact_mass=None ...]
+    python benchmarks/grip_range.py --objects training can --tests pinch --set physics_dt=1/480 \
+        --set substeps=16 --hand drive_ke=10.0 --hand drive_kd=0.5      # recipes/c1_480hz.toml's physics
 """
 
 from __future__ import annotations
 
 import argparse
 import ast
+import dataclasses
 import time
 
 import torch
@@ -25,7 +31,8 @@ from benchmarks_common import emit
 
 from forcegrip_rl.control import GripController, GripControllerConfig
 from forcegrip_rl.envs.config import CAN_SIZE
-from forcegrip_rl.sim import HandSimulator, ObjectConfig, SimConfig
+from forcegrip_rl.pinch_control import PinchController
+from forcegrip_rl.sim import HandConfig, HandSimulator, ObjectConfig, SimConfig
 
 DT = 1.0 / 30.0
 SETS = {
@@ -107,6 +114,36 @@ def staircase(objects: str, worlds: int, seed: int, overrides: dict, f_max: floa
     return {"median_abs_error_per_level": errors, "pearson_r": r, "holding": float(holding(sim).float().mean())}
 
 
+def pinch(objects: str, worlds: int, seed: int, overrides: dict, f_max: float = 10.0, levels: int = 11) -> dict:
+    sim = make_sim(objects, worlds, seed, overrides, hold_time=1.5)
+    ctrl = PinchController()
+    ctrl.plan(sim)
+    dev = sim.torch_device
+    per_level, settle = round(1.0 / DT), round(0.3 / DT)
+    for _ in range(round(1.5 / DT) + per_level):  # the hold (grasp), then 1 s at the least grip
+        sim.step(ctrl.act(sim, torch.zeros(worlds, device=dev)))
+    held = lambda: (sim.object_pos - ctrl.center).norm(dim=1) < 0.1  # noqa: E731
+    targets, grips, masks, errors = [], [], [], []
+    for k in range(levels):
+        target = torch.full((worlds,), f_max * k / (levels - 1), device=dev)
+        level_err = []
+        for i in range(per_level):
+            sim.step(ctrl.act(sim, target))
+            if i >= settle:
+                hold = held()
+                targets.append(target.clone())
+                grips.append(sim.grip_kgf.clone())
+                masks.append(hold)
+                level_err.append((sim.grip_kgf - target).abs()[hold])
+        err = torch.cat(level_err)
+        errors.append(float(err.median()) if err.numel() else float("nan"))
+    t, g, m = torch.cat(targets), torch.cat(grips), torch.cat(masks)
+    t, g = t[m], g[m]
+    r = float(torch.corrcoef(torch.stack([t, g]))[0, 1]) if t.numel() > 2 and t.std() > 0 and g.std() > 0 else 0.0
+    return {"median_abs_error_per_level": errors, "pearson_r": r, "holding": float(held().float().mean()),
+            "plan_residual_mm": [round(float(x) * 1000, 1) for x in ctrl.residual]}  # fmt: skip
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--worlds", type=int, default=16, help="worlds per object set")
@@ -115,17 +152,23 @@ def main(argv=None) -> int:
     p.add_argument("--objects", nargs="+", default=list(SETS), choices=list(SETS))
     p.add_argument("--tests", nargs="+", default=["ceiling", "closure", "staircase"])
     p.add_argument(
-        "--set", action="append", default=[], metavar="KEY=VALUE", help="SimConfig override (Python literal)"
+        "--set", action="append", default=[], metavar="KEY=VALUE", help="SimConfig override (Python literal or a/b)"
     )
+    p.add_argument("--hand", action="append", default=[], metavar="KEY=VALUE", help="HandConfig override (Python literal)")
     p.add_argument("--out", default=None, help="append one JSON line per object set to this file")
     args = p.parse_args(argv)
     overrides = {"device": args.device}
     for item in args.set:
         key, _, value = item.partition("=")
-        overrides[key] = ast.literal_eval(value)
-    tests = {"ceiling": ceiling, "closure": closure, "staircase": staircase}
+        num, _, den = value.partition("/")
+        overrides[key] = ast.literal_eval(num) / ast.literal_eval(den) if den else ast.literal_eval(value)
+    if args.hand:
+        hand = {k: ast.literal_eval(v) for k, _, v in (item.partition("=") for item in args.hand)}
+        overrides["hand"] = HandConfig(**hand)
+    tests = {"ceiling": ceiling, "closure": closure, "staircase": staircase, "pinch": pinch}
     for objects in args.objects:
-        row = {"objects": objects, "worlds": args.worlds, "overrides": dict(overrides)}
+        shown = {k: (dataclasses.asdict(v) if dataclasses.is_dataclass(v) else v) for k, v in overrides.items()}
+        row = {"objects": objects, "worlds": args.worlds, "overrides": shown}
         for name in args.tests:
             t0 = time.perf_counter()
             row[name] = tests[name](objects, args.worlds, args.seed, overrides)

@@ -1,0 +1,59 @@
+"""The scripted pinch oracle: the hand's torch kinematics agree with the simulator, and on the finer
+physics (480 Hz, 10 N m/rad drives) the pinch keeps a released can and follows a grip staircase."""
+
+import pytest
+import torch
+
+from forcegrip_rl.envs.config import CAN_SIZE
+from forcegrip_rl.pinch_control import PinchController, PinchControllerConfig
+from forcegrip_rl.sim import HandConfig, HandSimulator, ObjectConfig, SimConfig
+from forcegrip_rl.sim.kinematics import HandKinematics
+
+CAN = dict(types=("cylinder",), fixed_size=CAN_SIZE, random_rotation=False, offset_min=(0.0, 0.0, 0.0), offset_max=(0.0, 0.0, 0.0))
+FINE = dict(physics_dt=1.0 / 480.0, substeps=16, hand=HandConfig(drive_ke=10.0, drive_kd=0.5))
+"""recipes/c1_480hz.toml's physics."""
+
+
+def test_hand_kinematics_matches_the_simulators_fingertips():
+    sim = HandSimulator(SimConfig(num_worlds=3, seed=1, hold_time=100.0))
+    q_start = sim.dof_pos.clone()
+    g = torch.Generator().manual_seed(0)
+    for _ in range(25):
+        sim.step(torch.rand(3, 23, generator=g) * 2 - 1)
+    q = sim.dof_pos.clone()
+    assert (q - q_start).abs().max() > 0.3  # a pose well away from the start
+    err = (HandKinematics().tips(q) - sim.tip_pos).norm(dim=-1).max()
+    assert err < 1e-5, f"fingertips differ by {float(err) * 1000:.4f} mm"
+    # the capsule ends are points on the bodies: a distal capsule's end lies near its fingertip
+    ends = HandKinematics().capsule_ends(q)[:, [4, 7, 10, 13, 16]]
+    assert (ends - sim.tip_pos).norm(dim=-1).max() < 0.02
+
+
+def test_pinch_keeps_a_released_can_and_follows_a_staircase_on_the_fine_physics():
+    W = 4
+    sim = HandSimulator(SimConfig(num_worlds=W, seed=4, hold_time=1.5, object=ObjectConfig(**CAN), **FINE))
+    ctrl = PinchController()
+    ctrl.plan(sim)
+    assert ctrl.residual.max() < 0.01  # every plan reaches its contacts within 1 cm
+    zero = torch.zeros(W)
+    for _ in range(45 + 30):  # the 1.5 s hold (grasp), then 1 s at the least grip
+        sim.step(ctrl.act(sim, zero))
+    for level in (2.0, 4.0, 6.0, 8.0, 10.0):  # 1 s per level
+        grips = []
+        for i in range(30):
+            sim.step(ctrl.act(sim, torch.full((W,), level)))
+            if i >= 9:
+                grips.append(sim.grip_kgf.clone())
+        held = (sim.object_pos - ctrl.center).norm(dim=1) < 0.1
+        assert held.all(), f"lost the can at {level} kgf: {held.tolist()}"
+        err = (torch.stack(grips) - level).abs().median()  # after 0.3 s of settling, as the issue measures
+        assert err < 1.0, f"|grip - {level}| median {float(err):.2f} kgf"
+
+
+def test_pinch_controller_refuses_what_it_cannot_grasp():
+    with pytest.raises(ValueError, match="one size"):
+        PinchControllerConfig(partners=((1, 2), (3,)))
+    with pytest.raises(ValueError, match="push_time"):
+        PinchController().plan(HandSimulator(SimConfig(num_worlds=1, hold_time=0.5)))
+    with pytest.raises(RuntimeError, match="plan"):
+        PinchController().act(HandSimulator(SimConfig(num_worlds=1)), 1.0)
