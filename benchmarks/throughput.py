@@ -19,6 +19,7 @@ so contacts are real. Three loops, one JSON line each:
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import time
 
@@ -34,12 +35,14 @@ def free_mem(device) -> float:
     return torch.cuda.mem_get_info()[0] / 2**30
 
 
-def bench_sim(n: int, decisions: int, device: str, warmup: int) -> dict:
-    from forcegrip_rl.sim import HandSimulator, SimConfig
+def bench_sim(n: int, decisions: int, device: str, warmup: int, physics=None) -> dict:
+    from forcegrip_rl.sim import HandSimulator, PhysicsConfig, SimConfig
 
+    physics = physics or PhysicsConfig()
+    fields = {f.name: getattr(physics, f.name) for f in dataclasses.fields(PhysicsConfig)}
     mem0 = free_mem(device)
     t0 = time.perf_counter()
-    sim = HandSimulator(SimConfig(num_worlds=n, device=device, on_overflow="warn"))
+    sim = HandSimulator(SimConfig(**{**fields, "on_overflow": "warn"}, num_worlds=n, device=device))
     action = flexion_action(n, sim.torch_device)
     for _ in range(warmup):
         sim.step(action)
@@ -86,13 +89,15 @@ class SimInputRecorder:
         self._step(action)
 
 
-def bench_env(n: int, decisions: int, device: str, warmup: int, recording: dict | None = None) -> dict:
+def bench_env(n: int, decisions: int, device: str, warmup: int, recording: dict | None = None, physics=None) -> dict:
     """The full env loop; if ``recording`` is a dict, the simulator's inputs go into it (for ``bench_replay``)."""
     from forcegrip_rl.envs import EnvConfig, make_env
+    from forcegrip_rl.sim import PhysicsConfig
 
+    physics = dataclasses.replace(physics or PhysicsConfig(), on_overflow="warn")
     mem0 = free_mem(device)
     t0 = time.perf_counter()
-    env = make_env(EnvConfig(curriculum="C6", sim={"on_overflow": "warn"}), num_envs=n, device=device)
+    env = make_env(EnvConfig(curriculum="C6", sim=physics), num_envs=n, device=device)
     action = flexion_action(n, env.device)
     td = env.reset()
     for _ in range(warmup):
@@ -121,7 +126,7 @@ def bench_env(n: int, decisions: int, device: str, warmup: int, recording: dict 
         "seconds": dt,
         "setup_s": t_setup,
         "agent_steps_per_s": n * decisions / dt,
-        "physics_steps_per_s": n * decisions * 4 / dt,
+        "physics_steps_per_s": n * decisions * physics.substeps / dt,
         "mean_reward": float(out["next", "reward"].mean()),
         "gpu_mem_gib": mem0 - free_mem(device),
         "episode_ends_per_decision": float(finished) / decisions,
@@ -184,20 +189,26 @@ def main():
     p.add_argument("--warmup", type=int, default=10)
     p.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     p.add_argument("--out", default=None, help="append JSON lines here")
+    p.add_argument("--recipe", default=None, help="take the physics (env.sim) from this recipe, e.g. recipes/c1_480hz.toml")
     args = p.parse_args()
+    physics = None
+    if args.recipe:
+        from forcegrip_rl.recipes.config import load_config
+
+        physics = load_config(args.recipe).env.sim
     wp.config.quiet = True
     card = torch.cuda.get_device_name() if args.device.startswith("cuda") else "cpu"
     modes = {"both": ["sim", "env"], "all": ["sim", "env", "replay"]}.get(args.mode, [args.mode])
     for n in args.worlds:
         for mode in modes:
             if mode == "sim":
-                r = bench_sim(n, args.decisions, args.device, args.warmup)
+                r = bench_sim(n, args.decisions, args.device, args.warmup, physics)
             elif mode == "env":
                 recording = {} if "replay" in modes else None
-                r = bench_env(n, args.decisions, args.device, args.warmup, recording)
+                r = bench_env(n, args.decisions, args.device, args.warmup, recording, physics)
             else:
                 r = bench_replay(n, args.decisions, args.device, args.warmup, recording)
-            r.update(card=card, date=time.strftime("%Y-%m-%d"))
+            r.update(card=card, date=time.strftime("%Y-%m-%d"), recipe=args.recipe)
             line = json.dumps(r)
             print(line, flush=True)
             if args.out:
