@@ -122,7 +122,7 @@ def pinch(objects: str, worlds: int, seed: int, overrides: dict, f_max: float = 
     per_level, settle = round(1.0 / DT), round(0.3 / DT)
     for _ in range(round(1.5 / DT) + per_level):  # the hold (grasp), then 1 s at the least grip
         sim.step(ctrl.act(sim, torch.zeros(worlds, device=dev)))
-    held = lambda: (sim.object_pos - ctrl.center).norm(dim=1) < 0.1  # noqa: E731
+    held = lambda: (sim.object_pos - ctrl.center).norm(dim=1) < 0.1
     targets, grips, masks, errors = [], [], [], []
     for k in range(levels):
         target = torch.full((worlds,), f_max * k / (levels - 1), device=dev)

@@ -9,8 +9,14 @@ from forcegrip_rl.pinch_control import PinchController, PinchControllerConfig
 from forcegrip_rl.sim import HandConfig, HandSimulator, ObjectConfig, SimConfig
 from forcegrip_rl.sim.kinematics import HandKinematics
 
-CAN = dict(types=("cylinder",), fixed_size=CAN_SIZE, random_rotation=False, offset_min=(0.0, 0.0, 0.0), offset_max=(0.0, 0.0, 0.0))
-FINE = dict(physics_dt=1.0 / 480.0, substeps=16, hand=HandConfig(drive_ke=10.0, drive_kd=0.5))
+CAN = {
+    "types": ("cylinder",),
+    "fixed_size": CAN_SIZE,
+    "random_rotation": False,
+    "offset_min": (0.0, 0.0, 0.0),
+    "offset_max": (0.0, 0.0, 0.0),
+}
+FINE = {"physics_dt": 1.0 / 480.0, "substeps": 16, "hand": HandConfig(drive_ke=10.0, drive_kd=0.5)}
 """recipes/c1_480hz.toml's physics."""
 
 

@@ -176,7 +176,11 @@ class PinchController:
             solve_shift = shift is None and cfg.max_wrist_shift > 0
             opt = torch.optim.Adam([z, zd] if solve_shift else [z], lr=cfg.ik_lr)
             for _ in range(cfg.ik_iterations):
-                dw = cfg.max_wrist_shift * torch.tanh(zd) if solve_shift else (torch.zeros_like(n) if shift is None else shift)
+                dw = (
+                    cfg.max_wrist_shift * torch.tanh(zd)
+                    if solve_shift
+                    else (torch.zeros_like(n) if shift is None else shift)
+                )
                 ce = c[:, None, None] - dw  # the object's centre once the wrist has moved
                 pT = ce + (t_plus + r_T - depth)[..., None] * n
                 pF = ce[..., None, :] + offs - (t_minus + r_F - depth)[..., None] * n[..., None, :]
@@ -185,10 +189,19 @@ class PinchController:
                 ends = pts[..., -1, :]
                 eF = torch.gather(ends, -2, tip_caps[..., None].expand(*B, M, 3))
                 res = (ends[..., _THUMB_TIP, :] - pT).norm(dim=-1) ** 2 + ((eF - pF).norm(dim=-1) ** 2).sum(-1)
-                sd = _sdf(quat_apply_inv(qw[..., None, None, :], pts - ce[..., None, None, :]), tw[..., None, None], sw[..., None, None, :])
+                sd = _sdf(
+                    quat_apply_inv(qw[..., None, None, :], pts - ce[..., None, None, :]),
+                    tw[..., None, None],
+                    sw[..., None, None, :],
+                )
                 pen = (kin.capsule_radius[:, None] + cfg.clearance - sd).clamp_min(0)
                 # the thumb's distal capsule is held out lightly except at its end point (the contact)
-                loss = res + (pen**2 * keep_out).sum((-1, -2)) + 0.2 * (pen[..., _THUMB_TIP, :-1] ** 2).sum(-1) + 0.02 * (dw**2).sum(-1)
+                loss = (
+                    res
+                    + (pen**2 * keep_out).sum((-1, -2))
+                    + 0.2 * (pen[..., _THUMB_TIP, :-1] ** 2).sum(-1)
+                    + 0.02 * (dw**2).sum(-1)
+                )
                 opt.zero_grad()
                 loss.sum().backward()
                 opt.step()
@@ -199,15 +212,15 @@ class PinchController:
             q_pre, _, _, _ = solve(-cfg.pregrasp_gap, z, dw)
         best = loss.view(W, -1).argmin(1)
         ar = torch.arange(W, device=dev)
-        pick = lambda x: x.reshape(W, A * P, *x.shape[3:])[ar, best]  # noqa: E731
+        pick = lambda x: x.reshape(W, A * P, *x.shape[3:])[ar, best]
+        # the plan, per world: the wrist translation for the grasp (W, 3) [m]; where the object's centre
+        # sits once the wrist has moved (W, 3) [m]; the pinch axis (W, 3) (from the partners towards the
+        # thumb) and the partners (W, M); the square root of the plan's loss [m] (about the tips' distance
+        # from their contacts). All in the wrist frame.
         self.shift = pick(dw)
-        """Each world's wrist translation for the grasp (W, 3), wrist frame [m]."""
         self.center = c - self.shift
-        """Where each object's centre sits in the wrist frame once the wrist has moved (W, 3) [m]."""
         self.axis, self.partner = pick(n), pick(part)
-        """The pinch axis (W, 3) (wrist frame, from the partners towards the thumb) and partners (W, M)."""
         self.residual = pick(loss).clamp_max(1.0).sqrt()
-        """Square root of each chosen plan's loss [m] (about the tips' distance from their contacts)."""
         self._q_pre, self._q = pick(q_pre), pick(q_grasp)
         self._free = pick(free)
         self._quat = quat
@@ -215,7 +228,9 @@ class PinchController:
         tp, tm = pick(t_plus), pick(t_minus)
         self._contact_T = quat_apply_inv(quat, (tp + r_T)[:, None] * n_w)  # object frame
         r_Fw = kin.capsule_radius[torch.as_tensor(_TIP_CAPSULES, device=dev)[self.partner]]  # (W, M)
-        self._contact_F = [quat_apply_inv(quat, offs_w[:, j] - (tm[:, j] + r_Fw[:, j])[:, None] * n_w) for j in range(M)]
+        self._contact_F = [
+            quat_apply_inv(quat, offs_w[:, j] - (tm[:, j] + r_Fw[:, j])[:, None] * n_w) for j in range(M)
+        ]
         self._push_T, self._push_F = quat_apply_inv(quat, -n_w), quat_apply_inv(quat, n_w)
         self._integral = torch.zeros(W, device=dev)
         self._wrist0 = (sim.wrist_pos_w.clone(), sim.wrist_quat_w.clone())
@@ -253,7 +268,9 @@ class PinchController:
         p0, q0 = self._wrist0
         S, dt = sim.cfg.substeps, sim.cfg.physics_dt
         for s in range(S):
-            sim.wrist_traj["pos"][:, s] = p0 + quat_apply(q0, self.shift * min((self._t + (s + 1) / S) / decisions, 1.0))
+            sim.wrist_traj["pos"][:, s] = p0 + quat_apply(
+                q0, self.shift * min((self._t + (s + 1) / S) / decisions, 1.0)
+            )
             sim.wrist_traj["lin_vel"][:, s] = quat_apply(q0, self.shift / (decisions * S * dt))
             sim.wrist_traj["quat"][:, s] = q0
             sim.wrist_traj["ang_vel"][:, s] = 0.0
@@ -283,7 +300,10 @@ class PinchController:
             self._q = self._track(self._q, torch.cat(contacts, -1))
             f = (cmd + self._integral).clamp_min(0.0) * (_G / 2) * float(pushing)  # the thumb's push [N]
             M = len(self._contact_F)
-            F = torch.cat([f[:, None] * quat_apply(quat, self._push_T)] + [(f / M)[:, None] * quat_apply(quat, self._push_F)] * M, -1)
+            F = torch.cat(
+                [f[:, None] * quat_apply(quat, self._push_T)] + [(f / M)[:, None] * quat_apply(quat, self._push_F)] * M,
+                -1,
+            )
             tau = (self._jacobian(self._q).transpose(1, 2) @ F[..., None])[..., 0]  # joint torques [N m]
             q_des = torch.clamp(self._q + tau / sim.cfg.hand.drive_ke, kin.dof_lower, kin.dof_upper)
         self._t += 1

@@ -34,7 +34,7 @@ class HandKinematics:
     def __init__(self, device: torch.device | str = "cpu"):
         s = load_hand_spec()
         self.device = torch.device(device)
-        f = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float32, device=self.device)  # noqa: E731
+        f = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float32, device=self.device)
         self._ppos, self._fpar, self._fch = f(s.joint_parent_pos), f(s.joint_frame_parent), f(s.joint_frame_child)
         self._parent = [int(p) for p in s.joint_parent_body]
         self._axes = s.joint_dof_axes
