@@ -154,7 +154,9 @@ def main(argv=None) -> int:
     p.add_argument(
         "--set", action="append", default=[], metavar="KEY=VALUE", help="SimConfig override (Python literal or a/b)"
     )
-    p.add_argument("--hand", action="append", default=[], metavar="KEY=VALUE", help="HandConfig override (Python literal)")
+    p.add_argument(
+        "--hand", action="append", default=[], metavar="KEY=VALUE", help="HandConfig override (Python literal)"
+    )
     p.add_argument("--out", default=None, help="append one JSON line per object set to this file")
     args = p.parse_args(argv)
     overrides = {"device": args.device}

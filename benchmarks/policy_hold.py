@@ -99,7 +99,10 @@ def main(argv=None) -> int:
     for obj in args.objects:
         common = {"policy": str(args.policy), "object": obj, "worlds": args.worlds, "wrist_motion": args.wrist_motion}
         if "levels" in args.protocols:
-            emit({**common, "protocol": "levels", "seconds": args.seconds, "levels": levels(args.policy, args, obj)}, args.out)
+            emit(
+                {**common, "protocol": "levels", "seconds": args.seconds, "levels": levels(args.policy, args, obj)},
+                args.out,
+            )
         if "staircase" in args.protocols:
             emit({**common, "protocol": "staircase", **staircase(args.policy, args, obj)}, args.out)
     return 0

@@ -189,7 +189,9 @@ def main():
     p.add_argument("--warmup", type=int, default=10)
     p.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     p.add_argument("--out", default=None, help="append JSON lines here")
-    p.add_argument("--recipe", default=None, help="take the physics (env.sim) from this recipe, e.g. recipes/c1_480hz.toml")
+    p.add_argument(
+        "--recipe", default=None, help="take the physics (env.sim) from this recipe, e.g. recipes/c1_480hz.toml"
+    )
     args = p.parse_args()
     physics = None
     if args.recipe:

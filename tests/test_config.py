@@ -168,7 +168,10 @@ def test_env_group_checked_against_env_config():
 @pytest.mark.parametrize(
     "table, message",
     [
-        ({"env": {"sim": {"hand": {"stiffness": 1.0}}}}, "unknown key(s) env.sim.hand.stiffness; valid env.sim.hand keys:"),
+        (
+            {"env": {"sim": {"hand": {"stiffness": 1.0}}}},
+            "unknown key(s) env.sim.hand.stiffness; valid env.sim.hand keys:",
+        ),
         ({"env": {"num_envs": "many"}}, "env.num_envs must be an integer, got 'many'"),
         ({"env": {"sim": {"substeps": 2.5}}}, "env.sim.substeps must be an integer, got 2.5"),
         ({"env": {"trigger_levels": [0.5, "x"]}}, "env.trigger_levels"),

@@ -431,9 +431,7 @@ def test_world_selection_updates_only_the_selected_worlds():
     body_q = torch.tensor(_zero_pose_body_q(spec, wrist), dtype=torch.float32)
     centre = spec.gvs_cells.mean(axis=0)
     pose = torch.tensor([[*centre, 0, 0, 0, 1.0]] * n, dtype=torch.float32)
-    obj = ObjectGeometry.from_torch(
-        torch.full((n,), OBJ_ELLIPSOID, dtype=torch.int32), torch.full((n, 3), 0.04), pose
-    )
+    obj = ObjectGeometry.from_torch(torch.full((n,), OBJ_ELLIPSOID, dtype=torch.int32), torch.full((n, 3), 0.04), pose)
     dist0, occ0 = cps(body_q, obj)[2].clone(), gvs(body_q, obj).clone()
     pose[:, 0] += 0.5  # every object moves; only world 1 is sensed again
     worlds = torch.tensor([False, True, False])

@@ -8,7 +8,7 @@ import torch
 
 from forcegrip_rl.assets import load_hand_spec
 from forcegrip_rl.sim import GRAVITY, HandSimulator, ObjectConfig, SimConfig
-from forcegrip_rl.sim.rotations import quat_apply, quat_apply_inv
+from forcegrip_rl.sim.rotations import quat_apply
 
 SPHERE = dict(
     types=("sphere",),
@@ -306,10 +306,21 @@ def test_integrate_wrist_is_semi_implicit_euler():
     wp.launch(
         integrate_wrist,
         dim=n,
-        inputs=[v3(lin), v3(ang), wp.from_torch(moving.view(torch.uint8), dtype=wp.uint8),
-                wp.from_torch(body_q, dtype=wp.transform), dt],
-        outputs=[v3(v), v3(w), v3(traj["pos"]), wp.from_torch(traj["quat"], dtype=wp.quat),
-                 v3(traj["lin_vel"]), v3(traj["ang_vel"])],
+        inputs=[
+            v3(lin),
+            v3(ang),
+            wp.from_torch(moving.view(torch.uint8), dtype=wp.uint8),
+            wp.from_torch(body_q, dtype=wp.transform),
+            dt,
+        ],
+        outputs=[
+            v3(v),
+            v3(w),
+            v3(traj["pos"]),
+            wp.from_torch(traj["quat"], dtype=wp.quat),
+            v3(traj["lin_vel"]),
+            v3(traj["ang_vel"]),
+        ],
         device="cpu",
     )
     p, q, rv, rw = body_q[:, 0, :3].clone(), q0.clone(), v0.clone(), w0.clone()

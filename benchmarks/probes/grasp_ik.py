@@ -198,7 +198,12 @@ c = c - dw_w  # where the object sits in the wrist frame once the wrist has move
 ms = round(kw.get("move", 0.4) * 30)  # decisions of wrist travel at the start of the hold
 p0w, q0w = sim.wrist_pos_w.clone(), sim.wrist_quat_w.clone()
 if D > 0:
-    print("wrist shift cm median |.|", (dw_w.abs().median(0).values * 100).numpy().round(1), "max", round(float(dw_w.abs().max()) * 100, 1))
+    print(
+        "wrist shift cm median |.|",
+        (dw_w.abs().median(0).values * 100).numpy().round(1),
+        "max",
+        round(float(dw_w.abs().max()) * 100, 1),
+    )
 print("best residual mm", (pick(res) * 1000).numpy().round(1), "loss", pick(loss).numpy().round(5))
 print("partner", pick(part).numpy(), "axis", (pick(n)).numpy().round(2)[:4])
 

@@ -40,7 +40,12 @@ torch.set_num_threads(2)
 args = dict(a.split("=") for a in sys.argv[1:])
 E, K = int(args.get("E", 8)), int(args.get("K", 32))
 objects, seed, gens = args.get("objects", "training"), int(args.get("seed", 3)), int(args.get("gens", 5))
-mode, beta, gain, shift = args.get("mode", "pd"), float(args.get("beta", 0.5)), float(args.get("gain", 0.1)), float(args.get("shift", 0.03))
+mode, beta, gain, shift = (
+    args.get("mode", "pd"),
+    float(args.get("beta", 0.5)),
+    float(args.get("gain", 0.1)),
+    float(args.get("shift", 0.03)),
+)
 profile, device = args.get("profile", "ramp"), args.get("device", "cpu")
 P = {"syn": 23, "pd": 28, "pdw": 31}[mode]
 POLICY_HOLD = torch.tensor(  # the shipped C1 policy's mean action during the hold (grasp_cem.py's start)
@@ -64,7 +69,12 @@ def staircase(t):
 
 
 def ramp(t):
-    for length, f in ((30, lambda s: 0.0), (90, lambda s: 10 * s / 90), (30, lambda s: 10.0), (90, lambda s: 10 - 10 * s / 90)):
+    for length, f in (
+        (30, lambda s: 0.0),
+        (90, lambda s: 10 * s / 90),
+        (30, lambda s: 10.0),
+        (90, lambda s: 10 - 10 * s / 90),
+    ):
         if t < length:
             return f(t)
         t -= length
@@ -136,12 +146,17 @@ for g in range(gens):
     best[better] = W[torch.arange(E, device=dev), at][better]
     elite = torch.gather(W, 1, score.argsort(1, descending=True)[:, :6, None].expand(-1, -1, P))
     mu, sd = 0.7 * elite.mean(1) + 0.3 * mu, (0.7 * elite.std(1) + 0.3 * sd).clamp_min(0.05)
-    print(f"generation {g}: candidates holding {held.float().mean():.3f}, episodes with a holding candidate so far "
-          f"{(best_score > 500).float().mean():.3f} ({time.time() - t0:.0f} s)", flush=True)
+    print(
+        f"generation {g}: candidates holding {held.float().mean():.3f}, episodes with a holding candidate so far "
+        f"{(best_score > 500).float().mean():.3f} ({time.time() - t0:.0f} s)",
+        flush=True,
+    )
 run = HandSimulator(SimConfig(num_worlds=E, seed=seed, object=obj, device=device))
 assert torch.equal(run.object_size, search.object_size[::K]), "the executed scenes differ from the searched ones"
 held, _, G = rollout(run, best, staircase, 360)
 errs, r = staircase_summary(list(G.cpu()), held.cpu(), release=0)  # levels from 1 s after the start
 found = best_score > 500
-print(f"staircase: holding {held.float().mean():.3f}; searched {found.float().mean():.3f}, of which executed {held[found].float().mean():.3f}")
+print(
+    f"staircase: holding {held.float().mean():.3f}; searched {found.float().mean():.3f}, of which executed {held[found].float().mean():.3f}"
+)
 print(f"median |grip - 10 u| per level (kgf): {errs}, r = {r}, {time.time() - t0:.0f} s")

@@ -7,7 +7,11 @@ import torch
 def qrot(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     """``v`` (..., 3) rotated by the unit quaternions ``q`` (..., 4), xyzw."""
     u, s = q[..., :3], q[..., 3:4]
-    return 2 * (u * v).sum(-1, keepdim=True) * u + (s * s - (u * u).sum(-1, keepdim=True)) * v + 2 * s * torch.cross(u, v, dim=-1)
+    return (
+        2 * (u * v).sum(-1, keepdim=True) * u
+        + (s * s - (u * u).sum(-1, keepdim=True)) * v
+        + 2 * s * torch.cross(u, v, dim=-1)
+    )
 
 
 def move_wrist(sim, start: torch.Tensor, q0: torch.Tensor, step: torch.Tensor, done: float = 0.0, span: float = 1.0):

@@ -77,7 +77,9 @@ def check_env_config(cfg: EnvConfig) -> None:
     FlatObservation(cfg.flat_frame)
 
 
-def make_env(cfg: EnvConfig | None = None, num_envs: int | None = None, device="cpu", seed: int = 0) -> ForceGripTransformedEnv:
+def make_env(
+    cfg: EnvConfig | None = None, num_envs: int | None = None, device="cpu", seed: int = 0
+) -> ForceGripTransformedEnv:
     """Build the ForceGrip env: ``ForceGripEnv`` + trigger, trigger history, wrist motion, voxel and
     surface sensors, force and proximity rewards, observation groups ("obs": hand, object, gvs, lvs,
     task), an ``episode_length`` decision limit (StepCounter, truncation) and episode reward sums.
@@ -89,7 +91,9 @@ def make_env(cfg: EnvConfig | None = None, num_envs: int | None = None, device="
     cfg = cfg or EnvConfig()
     num_envs = num_envs if num_envs is not None else cfg.num_envs
     if num_envs < 1:
-        raise ValueError(f"make_env needs num_envs >= 1 (EnvConfig.num_envs = 0 is the recipe's device default), got {num_envs}")
+        raise ValueError(
+            f"make_env needs num_envs >= 1 (EnvConfig.num_envs = 0 is the recipe's device default), got {num_envs}"
+        )
     cfg = dataclasses.replace(cfg, num_envs=num_envs)
     sim_cfg = make_sim_config(cfg, num_envs, device, seed)
     base = ForceGripEnv(sim_cfg, termination_distance=cfg.termination_distance)

@@ -115,7 +115,9 @@ class GlobalVoxelEncoder(nn.Module):
     ):
         super().__init__()
         if channels_last and im2col:
-            raise ValueError("GlobalVoxelEncoder: channels_last and im2col exclude each other (im2col is channels-last)")
+            raise ValueError(
+                "GlobalVoxelEncoder: channels_last and im2col exclude each other (im2col is channels-last)"
+            )
         self.grid_shape = tuple(grid_shape)
         self.out_features = out_features
         self.bf16 = bf16

@@ -113,7 +113,9 @@ class ModelConfig:
             if getattr(self, name) <= 0:
                 raise ValueError(f"model.{name} must be positive, got {getattr(self, name)!r}")
         if self.gvs_channels_last and self.gvs_im2col:
-            raise ValueError("model.gvs_channels_last and model.gvs_im2col exclude each other (im2col is channels-last)")
+            raise ValueError(
+                "model.gvs_channels_last and model.gvs_im2col exclude each other (im2col is channels-last)"
+            )
         if self.min_std <= 0 or self.obs_clip <= 0:
             raise ValueError("model.min_std and model.obs_clip must be positive")
 

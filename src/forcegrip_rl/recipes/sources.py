@@ -70,7 +70,9 @@ def mesh_object_overrides(path: str | Path) -> dict[str, Any]:
     if hull:
         notice(f"{Path(path).name} is not a closed surface: using its convex hull")
     elif "forcegrip_points" in mesh.metadata:
-        notice(f"{Path(path).name} holds {mesh.metadata['forcegrip_points']} points and no surface: using their convex hull")
+        notice(
+            f"{Path(path).name} holds {mesh.metadata['forcegrip_points']} points and no surface: using their convex hull"
+        )
     return {"types": ["mesh"], "mesh_file": str(path), "mesh_convex_hull": hull}
 
 

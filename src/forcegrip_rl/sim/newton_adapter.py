@@ -25,7 +25,12 @@ __all__ = ["NEWTON_VERSION", "check_solver", "push_inertial_properties", "root_w
 NEWTON_VERSION = "1.8.0"
 """The Newton release these private calls were written and tested against."""
 
-_PRIVATE = ("_kinematic_weld_body", "_kinematic_weld_eq", "_update_model_inertial_properties", "_invalidate_contact_fast_path")
+_PRIVATE = (
+    "_kinematic_weld_body",
+    "_kinematic_weld_eq",
+    "_update_model_inertial_properties",
+    "_invalidate_contact_fast_path",
+)
 
 
 def check_solver(solver) -> None:

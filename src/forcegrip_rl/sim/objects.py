@@ -27,9 +27,9 @@ __all__ = [
     "add_object",
     "bounding_radius",
     "load_mesh_file",
-    "points_hull",
     "object_inertia",
     "object_sampling",
+    "points_hull",
     "principal_frame_mesh",
     "sample_object",
     "support_extent",
@@ -152,7 +152,9 @@ def points_hull(points: np.ndarray, name: str = "the points") -> object:
                 hull = None
         flat = hull is None or len(hull.faces) == 0 or not hull.volume > 1e-12
     if flat:
-        raise ValueError(f"{name}: its {len(points)} points span no volume (a hull needs 4 finite points not in one plane)")
+        raise ValueError(
+            f"{name}: its {len(points)} points span no volume (a hull needs 4 finite points not in one plane)"
+        )
     hull.metadata["forcegrip_points"] = len(points)
     return hull
 

@@ -121,7 +121,11 @@ class PhysicsConfig:
             raise ValueError(f"SimConfig.on_overflow must be 'raise' or 'warn', got {self.on_overflow!r}")
         if self.cone not in ("elliptic", "pyramidal"):
             raise ValueError(f"SimConfig.cone must be 'elliptic' or 'pyramidal', got {self.cone!r}")
-        if (self.contacts_per_world is not None and self.contacts_per_world < 1) or self.solver_iterations < 1 or self.ls_iterations < 1:
+        if (
+            (self.contacts_per_world is not None and self.contacts_per_world < 1)
+            or self.solver_iterations < 1
+            or self.ls_iterations < 1
+        ):
             raise ValueError("SimConfig.contacts_per_world, solver_iterations and ls_iterations must be >= 1")
         if self.max_delta_deg <= 0.0 or self.force_cap <= 0.0 or self.hold_time < 0.0:
             raise ValueError("SimConfig.max_delta_deg and force_cap must be > 0, hold_time >= 0")
@@ -399,7 +403,12 @@ class HandSimulator:
         array in them is allocated once and written in place)."""
         cfg, mjm = self.cfg, self.solver.mjw_model
         wrist = kernels.WristTrack()
-        wrist.pos, wrist.rot, wrist.lin_vel, wrist.ang_vel = self._wrist_pos, self._wrist_rot, self._wrist_v, self._wrist_w
+        wrist.pos, wrist.rot, wrist.lin_vel, wrist.ang_vel = (
+            self._wrist_pos,
+            self._wrist_rot,
+            self._wrist_v,
+            self._wrist_w,
+        )
         wrist.coord, wrist.dof = self._wrist_coord, self._wrist_dof
         obj = kernels.ObjectHold()
         obj.hold_left, obj.hold_pose = self._hold_left, self._hold_pose

@@ -32,9 +32,7 @@ class WristMotion(Transform):
     def __init__(self, enabled: bool = False, max_lin_acc: float = 2.0, max_ang_acc_deg: float = 360.0):
         if max_lin_acc < 0.0 or max_ang_acc_deg < 0.0:
             raise ValueError("WristMotion accelerations must be >= 0")
-        super().__init__(
-            in_keys_inv=["held", ("sim", "body_q")], out_keys_inv=[("wrist_traj", k) for k in TRAJ_KEYS]
-        )
+        super().__init__(in_keys_inv=["held", ("sim", "body_q")], out_keys_inv=[("wrist_traj", k) for k in TRAJ_KEYS])
         self.enabled = enabled
         self.max_lin_acc = float(max_lin_acc)
         self.max_ang_acc = math.radians(max_ang_acc_deg)
