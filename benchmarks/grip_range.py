@@ -12,11 +12,12 @@ Per object set (training primitives, each type alone, the evaluation can), with 
   of target vs grip over all those decisions, and the fraction still holding at the end.
 - ``pinch``: the same staircase with :class:`forcegrip_rl.pinch_control.PinchController` (an antipodal
   pinch planned by kinematics, the wrist moving during a 1.5 s hold and still after it; holding: the
-  object within 10 cm of where the plan put it). Primitive objects only.
+  object within 10 cm of where the plan put it; r also over the worlds whose plan reaches its contacts
+  within 1 cm). Primitive objects only.
 
     python benchmarks/grip_range.py --worlds 16 --out grip_range.json [--set contact_mass=None ...]
     python benchmarks/grip_range.py --objects training can --tests pinch --set physics_dt=1/480 \
-        --set substeps=16 --hand drive_ke=10.0 --hand drive_kd=0.5      # recipes/c1_480hz.toml's physics
+        --set substeps=16 --set impratio=10.0 --hand drive_ke=10.0 --hand drive_kd=0.5   # c1_480hz's physics
 """
 
 from __future__ import annotations
@@ -53,6 +54,11 @@ SETS = {
 def make_sim(objects: str, worlds: int, seed: int, overrides: dict, **kw) -> HandSimulator:
     sim_kw = {**overrides, **kw}
     return HandSimulator(SimConfig(num_worlds=worlds, seed=seed, object=ObjectConfig(**SETS[objects]), **sim_kw))
+
+
+def pearson(t: torch.Tensor, g: torch.Tensor) -> float:
+    """Pearson r of targets ``t`` and grips ``g`` (0 when either is constant or there are too few)."""
+    return float(torch.corrcoef(torch.stack([t, g]))[0, 1]) if t.numel() > 2 and t.std() > 0 and g.std() > 0 else 0.0
 
 
 def holding(sim: HandSimulator) -> torch.Tensor:
@@ -109,9 +115,8 @@ def staircase(objects: str, worlds: int, seed: int, overrides: dict, f_max: floa
         err = torch.cat(level_err)
         errors.append(float(err.median()) if err.numel() else float("nan"))
     t, g, m = torch.cat(targets), torch.cat(grips), torch.cat(masks)
-    t, g = t[m], g[m]
-    r = float(torch.corrcoef(torch.stack([t, g]))[0, 1]) if t.numel() > 2 and t.std() > 0 and g.std() > 0 else 0.0
-    return {"median_abs_error_per_level": errors, "pearson_r": r, "holding": float(holding(sim).float().mean())}
+    return {"median_abs_error_per_level": errors, "pearson_r": pearson(t[m], g[m]),
+            "holding": float(holding(sim).float().mean())}  # fmt: skip
 
 
 def pinch(objects: str, worlds: int, seed: int, overrides: dict, f_max: float = 10.0, levels: int = 11) -> dict:
@@ -138,10 +143,14 @@ def pinch(objects: str, worlds: int, seed: int, overrides: dict, f_max: float = 
         err = torch.cat(level_err)
         errors.append(float(err.median()) if err.numel() else float("nan"))
     t, g, m = torch.cat(targets), torch.cat(grips), torch.cat(masks)
-    t, g = t[m], g[m]
-    r = float(torch.corrcoef(torch.stack([t, g]))[0, 1]) if t.numel() > 2 and t.std() > 0 and g.std() > 0 else 0.0
-    return {"median_abs_error_per_level": errors, "pearson_r": r, "holding": float(held().float().mean()),
-            "plan_residual_mm": [round(float(x) * 1000, 1) for x in ctrl.residual]}  # fmt: skip
+    close = (ctrl.residual < 0.01).repeat(len(masks))  # worlds whose plan reaches its contacts within 1 cm
+    return {
+        "median_abs_error_per_level": errors,
+        "pearson_r": pearson(t[m], g[m]),
+        "pearson_r_plans_within_1cm": pearson(t[m & close], g[m & close]),
+        "holding": float(held().float().mean()),
+        "plan_residual_mm": [round(float(x) * 1000, 1) for x in ctrl.residual],
+    }
 
 
 def main(argv=None) -> int:

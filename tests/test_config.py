@@ -119,6 +119,7 @@ def test_shipped_recipes_load(name):
     fine = name == "c1_480hz"  # the finer physics: the same 30 Hz decisions of 16 steps, stiffer drives
     assert cfg.env.sim.substeps == (16 if fine else 4) and cfg.env.sim.hand.drive_ke == (10.0 if fine else 3.0)
     assert cfg.env.sim.physics_dt * cfg.env.sim.substeps == pytest.approx(1.0 / 30.0)
+    assert cfg.env.sim.impratio == (10.0 if fine else 1.0)
 
 
 def test_dump_toml_round_trips():

@@ -16,7 +16,7 @@ CAN = {
     "offset_min": (0.0, 0.0, 0.0),
     "offset_max": (0.0, 0.0, 0.0),
 }
-FINE = {"physics_dt": 1.0 / 480.0, "substeps": 16, "hand": HandConfig(drive_ke=10.0, drive_kd=0.5)}
+FINE = {"physics_dt": 1.0 / 480.0, "substeps": 16, "impratio": 10.0, "hand": HandConfig(drive_ke=10.0, drive_kd=0.5)}
 """recipes/c1_480hz.toml's physics."""
 
 
@@ -56,9 +56,33 @@ def test_pinch_keeps_a_released_can_and_follows_a_staircase_on_the_fine_physics(
         assert err < 1.0, f"|grip - {level}| median {float(err):.2f} kgf"
 
 
+def test_tip_admittance_advances_tips_short_of_the_surface_and_freezes_at_the_release():
+    W = 2
+    sim = HandSimulator(SimConfig(num_worlds=W, seed=4, hold_time=1.5, object=ObjectConfig(**CAN), **FINE))
+    cfg = PinchControllerConfig()
+    ctrl = PinchController(cfg)
+    ctrl.plan(sim)
+    zero = torch.zeros(W)
+    for _ in range(round(cfg.contact_time * 30)):  # the tips wait at the pre-grasp, 2 cm off the surface
+        sim.step(ctrl.act(sim, zero))
+    assert float(ctrl.advance.abs().max()) == 0.0
+    sim.step(ctrl.act(sim, zero))  # the first decision towards the contact: no tip touches yet
+    share = torch.tensor([0.5, 0.25, 0.25]) * cfg.hold_kgf * 9.81  # thumb, two partners [N]
+    assert torch.allclose(ctrl.advance, cfg.tip_admittance * share.expand(W, 3), atol=1e-7)
+    while bool(sim.held.any()):
+        sim.step(ctrl.act(sim, zero))
+    frozen = ctrl.advance.clone()
+    assert frozen.abs().max() <= cfg.tip_travel
+    for _ in range(5):
+        sim.step(ctrl.act(sim, torch.full((W,), 5.0)))
+    assert torch.equal(ctrl.advance, frozen)
+
+
 def test_pinch_controller_refuses_what_it_cannot_grasp():
     with pytest.raises(ValueError, match="one size"):
         PinchControllerConfig(partners=((1, 2), (3,)))
+    with pytest.raises(ValueError, match="tip_admittance"):
+        PinchControllerConfig(tip_admittance=-1.0)
     with pytest.raises(ValueError, match="push_time"):
         PinchController().plan(HandSimulator(SimConfig(num_worlds=1, hold_time=0.5)))
     with pytest.raises(RuntimeError, match="plan"):

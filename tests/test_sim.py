@@ -230,6 +230,12 @@ def test_contact_forces_are_in_the_wrist_frame(flexion_mask):
     assert torch.all(rel_world > 0.5), rel_world
 
 
+def test_impratio_reaches_the_solver():
+    for ratio in (1.0, 10.0):
+        opt = make(1, impratio=ratio).solver.mjw_model.opt
+        assert float(np.asarray(opt.impratio_invsqrt.numpy()).ravel()[0]) == pytest.approx(ratio**-0.5)
+
+
 def test_bad_inputs_raise_clear_errors():
     sim = make(2)
     bad = torch.zeros(2, 23)
@@ -246,6 +252,8 @@ def test_bad_inputs_raise_clear_errors():
         SimConfig(num_worlds=0)
     with pytest.raises(ValueError, match="initial_pose"):
         SimConfig(initial_pose="fist")
+    with pytest.raises(ValueError, match="impratio"):
+        SimConfig(impratio=0.0)
     with pytest.raises(ValueError, match="types"):
         ObjectConfig(types=("torus",))
 

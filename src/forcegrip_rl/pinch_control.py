@@ -9,17 +9,21 @@ DoFs (and the wrist shift) puts the thumb's and the partners' distal capsule end
 either end of the axis, with every other capsule kept out of the object; the pinch of least loss wins.
 
 During the object's hold the wrist travels its shift, the tips go to a pre-grasp ``pregrasp_gap``
-out along the axis and then to the contact. From then on (:meth:`PinchController.act`) the drives'
-PD targets are the contact pose (damped least-squares IK each decision) plus ``J^T F / ke``: the
-thumb pushes along the axis with half the commanded grip and each partner with its share of the
+out along the axis and then to the contact; while the object is still held each pinching tip's
+contact point moves along its push by its force shortfall (``tip_admittance``: a tip short of the
+surface advances, one pressing too hard backs off). From then on (:meth:`PinchController.act`) the
+drives' PD targets are the contact pose (damped least-squares IK each decision) plus ``J^T F / ke``:
+the thumb pushes along the axis with half the commanded grip and each partner with its share of the
 other half (Jacobian-transpose force control through the PD drives), plus an integral of the grip
 error. The wrist stays still after the release.
 
 What it shows (benchmarks/RESULTS.md, grip-physics issue): on 480 Hz physics with drives of
-10 N m/rad (``recipes/c1_480hz.toml``'s ``env.sim``) it holds the can through the 0..10 kgf staircase
-in 29 of 32 worlds with a median error of 0.06-0.35 kgf per level, and 0.66 of the training objects;
-on the default 120 Hz physics with 3 N m/rad drives the pinch slips out at 4-10 kgf. Primitive
-objects only (sphere, box, cylinder); every world starts its episode together (plan after a reset).
+10 N m/rad and MuJoCo impratio 10 (``recipes/c1_480hz.toml``'s ``env.sim``) it holds the can through
+the 0..10 kgf staircase in 64 of 64 worlds with a median error of 0.06-0.16 kgf per level (r = 0.99),
+and 0.875 of 96 training objects (errors <= 0.6 kgf per level; r = 0.56-0.85, 0.92-0.96 where the plan
+reaches its contacts within 1 cm); on the default 120 Hz physics with 3 N m/rad drives the pinch slips
+out at 4-10 kgf. Primitive objects only (sphere, box, cylinder); every world starts its episode together
+(plan after a reset).
 """
 
 from __future__ import annotations
@@ -51,8 +55,9 @@ class PinchControllerConfig:
     a group's fingers press side by side, ``spread`` apart across the axis, in the listed order."""
     spread: float = 0.015
     """Distance between neighbouring partner fingers' contacts, across the pinch axis [m]."""
-    max_wrist_shift: float = 0.04
-    """Largest wrist translation per wrist-frame axis the plan may use to reach the object [m] (0: none)."""
+    max_wrist_shift: float = 0.07
+    """Largest wrist translation per wrist-frame axis the plan may use to reach the object [m] (0: none;
+    with 4 cm most plans ended at the bound along x)."""
     approach_time: float = 0.4
     """Wrist travel at the start of the hold [s]."""
     contact_time: float = 0.75
@@ -73,12 +78,21 @@ class PinchControllerConfig:
     """Adam learning rate of the plan (on logit-scaled DoF angles)."""
     clearance: float = 0.002
     """Distance every capsule other than the pinching tips keeps from the object in the plan [m]."""
+    tip_admittance: float = 2e-4
+    """While the object is held, from ``contact_time``: each pinching tip's contact point moves along its push
+    by this much per newton of its force shortfall, each decision [m/N] (a tip short of the surface advances,
+    one pressing too hard backs off; its share of ``hold_kgf``: half for the thumb, half over the partners);
+    frozen at the release. 0: off."""
+    tip_travel: float = 0.02
+    """Largest such move of a tip's contact point either way [m], and per decision a tenth of it."""
 
     def __post_init__(self):
         if not self.partners or len({len(g) for g in self.partners}) != 1:
             raise ValueError("PinchControllerConfig.partners: one or more finger groups, all of one size")
         if any(d not in (1, 2, 3, 4) for g in self.partners for d in g):
             raise ValueError("PinchControllerConfig.partners: fingers are 1 (index) .. 4 (pinky)")
+        if self.tip_admittance < 0.0 or self.tip_travel < 0.0:
+            raise ValueError("PinchControllerConfig.tip_admittance and tip_travel must be >= 0")
         if not 0.0 <= self.approach_time <= self.contact_time <= self.push_time:
             raise ValueError("PinchControllerConfig: 0 <= approach_time <= contact_time <= push_time [s]")
 
@@ -216,7 +230,8 @@ class PinchController:
         # the plan, per world: the wrist translation for the grasp (W, 3) [m]; where the object's centre
         # sits once the wrist has moved (W, 3) [m]; the pinch axis (W, 3) (from the partners towards the
         # thumb) and the partners (W, M); the square root of the plan's loss [m] (about the tips' distance
-        # from their contacts). All in the wrist frame.
+        # from their contacts). All in the wrist frame. Then, from act: each pinching tip's move of its
+        # contact point along its push (W, 1 + M), thumb first [m] (``tip_admittance``).
         self.shift = pick(dw)
         self.center = c - self.shift
         self.axis, self.partner = pick(n), pick(part)
@@ -233,6 +248,7 @@ class PinchController:
         ]
         self._push_T, self._push_F = quat_apply_inv(quat, -n_w), quat_apply_inv(quat, n_w)
         self._integral = torch.zeros(W, device=dev)
+        self.advance = torch.zeros(W, 1 + M, device=dev)
         self._wrist0 = (sim.wrist_pos_w.clone(), sim.wrist_quat_w.clone())
         self._t = 0
 
@@ -275,6 +291,18 @@ class PinchController:
             sim.wrist_traj["quat"][:, s] = q0
             sim.wrist_traj["ang_vel"][:, s] = 0.0
 
+    def _admit(self, sim) -> None:
+        """Move each pinching tip's contact point along its push by its force shortfall (held worlds only)."""
+        cfg, M = self.cfg, len(self._contact_F)
+        caps = torch.as_tensor(_TIP_CAPSULES, device=self.partner.device)[self.partner]
+        rows = torch.cat([torch.full_like(caps[:, :1], _THUMB_TIP), caps], 1)  # (W, 1 + M)
+        force = torch.gather(sim.contact_force.norm(dim=-1), 1, rows)  # [N]
+        share = cfg.hold_kgf * _G / 2 * torch.tensor([1.0] + [1.0 / M] * M, device=force.device)
+        step = (cfg.tip_admittance * (share - force)).clamp(-cfg.tip_travel / 10, cfg.tip_travel / 10)
+        self.advance = torch.where(
+            sim.held[:, None], (self.advance + step).clamp(-cfg.tip_travel, cfg.tip_travel), self.advance
+        )
+
     @torch.no_grad()
     def act(self, sim, target_kgf: torch.Tensor | float) -> torch.Tensor:
         """Actions (W, 23) for the next decision towards a total grip of ``target_kgf`` (W,) [kgf] (used
@@ -296,10 +324,15 @@ class PinchController:
             if pushing:
                 self._integral = (self._integral + cfg.ki * (cmd - sim.grip_kgf)).clamp(-5.0, 10.0)
             c, quat = self.center, self._quat
-            contacts = [c + quat_apply(quat, self._contact_T)] + [c + quat_apply(quat, f) for f in self._contact_F]
+            M = len(self._contact_F)
+            if cfg.tip_admittance > 0:
+                self._admit(sim)
+            a = self.advance
+            contacts = [c + quat_apply(quat, self._contact_T + a[:, :1] * self._push_T)] + [
+                c + quat_apply(quat, f + a[:, 1 + j, None] * self._push_F) for j, f in enumerate(self._contact_F)
+            ]
             self._q = self._track(self._q, torch.cat(contacts, -1))
             f = (cmd + self._integral).clamp_min(0.0) * (_G / 2) * float(pushing)  # the thumb's push [N]
-            M = len(self._contact_F)
             F = torch.cat(
                 [f[:, None] * quat_apply(quat, self._push_T)] + [(f / M)[:, None] * quat_apply(quat, self._push_F)] * M,
                 -1,

@@ -88,6 +88,9 @@ class PhysicsConfig:
     """MuJoCo line-search iterations."""
     cone: str = "elliptic"
     """Friction cone ("elliptic" or "pyramidal")."""
+    impratio: float = 1.0
+    """MuJoCo's ratio of frictional to normal constraint impedance (elliptic cones): above 1 friction is
+    stiffer than the normal force, so a static grip creeps less (slip without a larger coefficient)."""
     on_overflow: str = "raise"
     """What a contact/constraint buffer overflow does: "raise" (ContactOverflowError) or "warn"."""
     overflow_check_every: int = 30
@@ -125,8 +128,11 @@ class PhysicsConfig:
             (self.contacts_per_world is not None and self.contacts_per_world < 1)
             or self.solver_iterations < 1
             or self.ls_iterations < 1
+            or not self.impratio > 0.0
         ):
-            raise ValueError("SimConfig.contacts_per_world, solver_iterations and ls_iterations must be >= 1")
+            raise ValueError(
+                "SimConfig.contacts_per_world, solver_iterations and ls_iterations must be >= 1, impratio > 0"
+            )
         if self.max_delta_deg <= 0.0 or self.force_cap <= 0.0 or self.hold_time < 0.0:
             raise ValueError("SimConfig.max_delta_deg and force_cap must be > 0, hold_time >= 0")
         if self.spawn_clearance is not None and not self.spawn_clearance >= 0.0:
@@ -270,6 +276,7 @@ class HandSimulator:
             iterations=cfg.solver_iterations,
             ls_iterations=cfg.ls_iterations,
             cone=cfg.cone,
+            impratio=cfg.impratio,
         )
         newton_adapter.check_solver(self.solver)
         self.pipeline = newton.CollisionPipeline(
