@@ -26,13 +26,14 @@ import argparse
 import ast
 import dataclasses
 import time
+from functools import partial
 
 import torch
 from benchmarks_common import emit
 
 from forcegrip_rl.control import GripController, GripControllerConfig
 from forcegrip_rl.envs.config import CAN_SIZE
-from forcegrip_rl.pinch_control import PinchController
+from forcegrip_rl.pinch_control import PinchController, PinchControllerConfig
 from forcegrip_rl.sim import HandConfig, HandSimulator, ObjectConfig, SimConfig
 
 DT = 1.0 / 30.0
@@ -119,9 +120,17 @@ def staircase(objects: str, worlds: int, seed: int, overrides: dict, f_max: floa
             "holding": float(holding(sim).float().mean())}  # fmt: skip
 
 
-def pinch(objects: str, worlds: int, seed: int, overrides: dict, f_max: float = 10.0, levels: int = 11) -> dict:
+def pinch(
+    objects: str,
+    worlds: int,
+    seed: int,
+    overrides: dict,
+    f_max: float = 10.0,
+    levels: int = 11,
+    config: PinchControllerConfig | None = None,
+) -> dict:
     sim = make_sim(objects, worlds, seed, overrides, hold_time=1.5)
-    ctrl = PinchController()
+    ctrl = PinchController(config)
     ctrl.plan(sim)
     dev = sim.torch_device
     per_level, settle = round(1.0 / DT), round(0.3 / DT)
@@ -166,20 +175,36 @@ def main(argv=None) -> int:
     p.add_argument(
         "--hand", action="append", default=[], metavar="KEY=VALUE", help="HandConfig override (Python literal)"
     )
+    p.add_argument(
+        "--pinch",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="PinchControllerConfig override for --tests pinch (Python literal)",
+    )
     p.add_argument("--out", default=None, help="append one JSON line per object set to this file")
     args = p.parse_args(argv)
     overrides = {"device": args.device}
-    for item in args.set:
-        key, _, value = item.partition("=")
-        num, _, den = value.partition("/")
-        overrides[key] = ast.literal_eval(num) / ast.literal_eval(den) if den else ast.literal_eval(value)
-    if args.hand:
-        hand = {k: ast.literal_eval(v) for k, _, v in (item.partition("=") for item in args.hand)}
-        overrides["hand"] = HandConfig(**hand)
-    tests = {"ceiling": ceiling, "closure": closure, "staircase": staircase, "pinch": pinch}
+    try:
+        for item in args.set:
+            key, _, value = item.partition("=")
+            num, _, den = value.partition("/")
+            overrides[key] = ast.literal_eval(num) / ast.literal_eval(den) if den else ast.literal_eval(value)
+        if args.hand:
+            hand = {k: ast.literal_eval(v) for k, _, v in (item.partition("=") for item in args.hand)}
+            overrides["hand"] = HandConfig(**hand)
+        pinch_kw = {k: ast.literal_eval(v) for k, _, v in (item.partition("=") for item in args.pinch)}
+        if "partners" in pinch_kw:
+            pinch_kw["partners"] = tuple(tuple(g) for g in pinch_kw["partners"])
+        pinch_cfg = PinchControllerConfig(**pinch_kw)
+    except (TypeError, ValueError, SyntaxError) as e:
+        p.error(f"bad --set/--hand/--pinch value: {e}")
+    tests = {"ceiling": ceiling, "closure": closure, "staircase": staircase, "pinch": partial(pinch, config=pinch_cfg)}
     for objects in args.objects:
         shown = {k: (dataclasses.asdict(v) if dataclasses.is_dataclass(v) else v) for k, v in overrides.items()}
         row = {"objects": objects, "worlds": args.worlds, "overrides": shown}
+        if "pinch" in args.tests:
+            row["pinch_config"] = dataclasses.asdict(pinch_cfg)
         for name in args.tests:
             t0 = time.perf_counter()
             row[name] = tests[name](objects, args.worlds, args.seed, overrides)

@@ -72,6 +72,9 @@ class PinchControllerConfig:
     """Least commanded grip after the release [kgf] (a zero request keeps this light pinch)."""
     ki: float = 0.05
     """Integral gain on the grip error [kgf of push per kgf of error per decision]."""
+    min_push_kgf: float = 0.0
+    """Least total push after the release [kgf]: below 0 the integral may pull the tips back from a contact
+    pose that squeezes by itself."""
     ik_iterations: int = 200
     """Adam steps of the plan's inverse kinematics."""
     ik_lr: float = 0.08
@@ -332,7 +335,8 @@ class PinchController:
                 c + quat_apply(quat, f + a[:, 1 + j, None] * self._push_F) for j, f in enumerate(self._contact_F)
             ]
             self._q = self._track(self._q, torch.cat(contacts, -1))
-            f = (cmd + self._integral).clamp_min(0.0) * (_G / 2) * float(pushing)  # the thumb's push [N]
+            floor = torch.where(sim.held, 0.0, cfg.min_push_kgf)
+            f = torch.maximum(cmd + self._integral, floor) * (_G / 2) * float(pushing)  # the thumb's push [N]
             F = torch.cat(
                 [f[:, None] * quat_apply(quat, self._push_T)] + [(f / M)[:, None] * quat_apply(quat, self._push_F)] * M,
                 -1,
