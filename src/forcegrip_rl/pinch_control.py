@@ -20,8 +20,8 @@ error. The wrist stays still after the release.
 What it shows (benchmarks/RESULTS.md, grip-physics issue): on 480 Hz physics with drives of
 10 N m/rad and MuJoCo impratio 10 (``recipes/c1_480hz.toml``'s ``env.sim``) it holds the can through
 the 0..10 kgf staircase in 64 of 64 worlds with a median error of 0.06-0.16 kgf per level (r = 0.99),
-and 0.875 of 96 training objects (errors <= 0.6 kgf per level; r = 0.56-0.85, 0.92-0.96 where the plan
-reaches its contacts within 1 cm); on the default 120 Hz physics with 3 N m/rad drives the pinch slips
+and 89 of 96 training objects (errors <= 0.6 kgf per level; r = 0.81-0.97: plans that cannot reach
+their contacts jam the object); on the default 120 Hz physics with 3 N m/rad drives the pinch slips
 out at 4-10 kgf. Primitive objects only (sphere, box, cylinder); every world starts its episode together
 (plan after a reset).
 """
@@ -75,8 +75,9 @@ class PinchControllerConfig:
     min_push_kgf: float = 0.0
     """Least total push after the release [kgf]: below 0 the integral may pull the tips back from a contact
     pose that squeezes by itself."""
-    ik_iterations: int = 200
-    """Adam steps of the plan's inverse kinematics."""
+    ik_iterations: int = 400
+    """Adam steps of the plan's inverse kinematics (200 left 8 of 32 training-object plans more than 1 cm
+    from their contacts, 400 left 3: benchmarks/RESULTS.md)."""
     ik_lr: float = 0.08
     """Adam learning rate of the plan (on logit-scaled DoF angles)."""
     clearance: float = 0.002
