@@ -253,6 +253,9 @@ class PinchController:
         self._push_T, self._push_F = quat_apply_inv(quat, -n_w), quat_apply_inv(quat, n_w)
         self._integral = torch.zeros(W, device=dev)
         self.advance = torch.zeros(W, 1 + M, device=dev)
+        caps = torch.as_tensor(_TIP_CAPSULES, device=dev)[self.partner]
+        self._tip_rows = torch.cat([torch.full_like(caps[:, :1], _THUMB_TIP), caps], 1)  # collider rows (W, 1 + M)
+        self._tip_share = cfg.hold_kgf * _G / 2 * torch.tensor([1.0] + [1.0 / M] * M, device=dev)  # [N]
         self._wrist0 = (sim.wrist_pos_w.clone(), sim.wrist_quat_w.clone())
         self._t = 0
 
@@ -261,8 +264,7 @@ class PinchController:
         """The thumb's and the partners' distal capsule ends of every world: q (W, [K,] 23) ->
         (W, [K,] 3 + 3M) [m], wrist frame."""
         ends = self._kin.capsule_ends(q)  # (W, [K,] 19, 3)
-        caps = torch.as_tensor(_TIP_CAPSULES, device=q.device)[self.partner]  # (W, M)
-        idx = torch.cat([torch.full_like(caps[:, :1], _THUMB_TIP), caps], 1)  # (W, 1 + M)
+        idx = self._tip_rows
         idx = idx.view(idx.shape[0], *([1] * (q.dim() - 2)), idx.shape[1], 1).expand(*ends.shape[:-2], idx.shape[1], 3)
         return torch.gather(ends, -2, idx).flatten(-2)
 
@@ -297,12 +299,9 @@ class PinchController:
 
     def _admit(self, sim) -> None:
         """Move each pinching tip's contact point along its push by its force shortfall (held worlds only)."""
-        cfg, M = self.cfg, len(self._contact_F)
-        caps = torch.as_tensor(_TIP_CAPSULES, device=self.partner.device)[self.partner]
-        rows = torch.cat([torch.full_like(caps[:, :1], _THUMB_TIP), caps], 1)  # (W, 1 + M)
-        force = torch.gather(sim.contact_force.norm(dim=-1), 1, rows)  # [N]
-        share = cfg.hold_kgf * _G / 2 * torch.tensor([1.0] + [1.0 / M] * M, device=force.device)
-        step = (cfg.tip_admittance * (share - force)).clamp(-cfg.tip_travel / 10, cfg.tip_travel / 10)
+        cfg = self.cfg
+        force = torch.gather(sim.contact_force.norm(dim=-1), 1, self._tip_rows)  # [N]
+        step = (cfg.tip_admittance * (self._tip_share - force)).clamp(-cfg.tip_travel / 10, cfg.tip_travel / 10)
         self.advance = torch.where(
             sim.held[:, None], (self.advance + step).clamp(-cfg.tip_travel, cfg.tip_travel), self.advance
         )
