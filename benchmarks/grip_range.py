@@ -202,7 +202,7 @@ def main(argv=None) -> int:
     tests = {"ceiling": ceiling, "closure": closure, "staircase": staircase, "pinch": partial(pinch, config=pinch_cfg)}
     for objects in args.objects:
         shown = {k: (dataclasses.asdict(v) if dataclasses.is_dataclass(v) else v) for k, v in overrides.items()}
-        row = {"objects": objects, "worlds": args.worlds, "overrides": shown}
+        row = {"objects": objects, "worlds": args.worlds, "seed": args.seed, "overrides": shown}
         if "pinch" in args.tests:
             row["pinch_config"] = dataclasses.asdict(pinch_cfg)
         for name in args.tests:

@@ -54,6 +54,16 @@ def test_pinch_keeps_a_released_can_and_follows_a_staircase_on_the_fine_physics(
         assert held.all(), f"lost the can at {level} kgf: {held.tolist()}"
         err = (torch.stack(grips) - level).abs().median()  # after 0.3 s of settling, as the issue measures
         assert err < 1.0, f"|grip - {level}| median {float(err):.2f} kgf"
+    # a contact pose that squeezes by itself (every contact point 6 mm inside the can) and no grip asked for:
+    # the integral pulls the tips back, down to min_push_kgf (below zero push) and no further, and the can
+    # stays in the hand
+    ctrl.advance += 0.006
+    pushes = []
+    for _ in range(30):
+        sim.step(ctrl.act(sim, zero))
+        pushes.append(ctrl.push_kgf.clone())
+    assert abs(float(torch.stack(pushes).min()) - ctrl.cfg.min_push_kgf) < 1e-6 < -ctrl.cfg.min_push_kgf
+    assert ((sim.object_pos - ctrl.center).norm(dim=1) < 0.1).all()
 
 
 def test_tip_admittance_advances_tips_short_of_the_surface_and_freezes_at_the_release():

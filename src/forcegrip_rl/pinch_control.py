@@ -19,10 +19,10 @@ error. The wrist stays still after the release.
 
 What it shows (benchmarks/RESULTS.md, grip-physics issue): on 480 Hz physics with drives of
 10 N m/rad and MuJoCo impratio 10 (``recipes/c1_480hz.toml``'s ``env.sim``) it holds the can through
-the 0..10 kgf staircase in 64 of 64 worlds with a median error of 0.06-0.16 kgf per level (r = 0.99),
-and 89 of 96 training objects (errors <= 0.6 kgf per level; r = 0.81-0.97: plans that cannot reach
-their contacts jam the object); on the default 120 Hz physics with 3 N m/rad drives the pinch slips
-out at 4-10 kgf. Primitive objects only (sphere, box, cylinder); every world starts its episode together
+the 0..10 kgf staircase in every world with a median error of 0.06-0.16 kgf per level (r = 0.999),
+and 92 of 96 training objects (errors <= 0.12 kgf per level from 1 kgf; r = 0.946-0.997 over three
+seeds: the largest objects, whose plans cannot reach their contacts, stay jammed at 4-14 kgf); on
+the default 120 Hz physics with 3 N m/rad drives the pinch slips out at 4-10 kgf. Primitive objects only (sphere, box, cylinder); every world starts its episode together
 (plan after a reset).
 """
 
@@ -72,12 +72,13 @@ class PinchControllerConfig:
     """Least commanded grip after the release [kgf] (a zero request keeps this light pinch)."""
     ki: float = 0.05
     """Integral gain on the grip error [kgf of push per kgf of error per decision]."""
-    min_push_kgf: float = 0.0
+    min_push_kgf: float = -2.0
     """Least total push after the release [kgf]: below 0 the integral may pull the tips back from a contact
-    pose that squeezes by itself."""
-    ik_iterations: int = 400
-    """Adam steps of the plan's inverse kinematics (200 left 8 of 32 training-object plans more than 1 cm
-    from their contacts, 400 left 3: benchmarks/RESULTS.md)."""
+    pose that squeezes by itself (with 0, 6 of 32 training objects stayed at 2-4 kgf when asked for less;
+    benchmarks/RESULTS.md)."""
+    ik_iterations: int = 800
+    """Adam steps of the plan's inverse kinematics (of 32 training-object plans, 200 left 8 more than 1 cm
+    from their contacts, 400 left 3, 800 left 1-4 over three seeds: benchmarks/RESULTS.md)."""
     ik_lr: float = 0.08
     """Adam learning rate of the plan (on logit-scaled DoF angles)."""
     clearance: float = 0.002
@@ -235,7 +236,9 @@ class PinchController:
         # sits once the wrist has moved (W, 3) [m]; the pinch axis (W, 3) (from the partners towards the
         # thumb) and the partners (W, M); the square root of the plan's loss [m] (about the tips' distance
         # from their contacts). All in the wrist frame. Then, from act: each pinching tip's move of its
-        # contact point along its push (W, 1 + M), thumb first [m] (``tip_admittance``).
+        # contact point along its push (W, 1 + M), thumb first [m] (``tip_admittance``), and the total push
+        # the tips were last commanded (W,) [kgf]: the commanded grip plus the integral, at least
+        # ``min_push_kgf`` after the release (0 before ``push_time``).
         self.shift = pick(dw)
         self.center = c - self.shift
         self.axis, self.partner = pick(n), pick(part)
@@ -252,6 +255,7 @@ class PinchController:
         ]
         self._push_T, self._push_F = quat_apply_inv(quat, -n_w), quat_apply_inv(quat, n_w)
         self._integral = torch.zeros(W, device=dev)
+        self.push_kgf = torch.zeros(W, device=dev)
         self.advance = torch.zeros(W, 1 + M, device=dev)
         caps = torch.as_tensor(_TIP_CAPSULES, device=dev)[self.partner]
         self._tip_rows = torch.cat([torch.full_like(caps[:, :1], _THUMB_TIP), caps], 1)  # collider rows (W, 1 + M)
@@ -336,7 +340,8 @@ class PinchController:
             ]
             self._q = self._track(self._q, torch.cat(contacts, -1))
             floor = torch.where(sim.held, 0.0, cfg.min_push_kgf)
-            f = torch.maximum(cmd + self._integral, floor) * (_G / 2) * float(pushing)  # the thumb's push [N]
+            self.push_kgf = torch.maximum(cmd + self._integral, floor) * float(pushing)
+            f = self.push_kgf * (_G / 2)  # the thumb's push [N]
             F = torch.cat(
                 [f[:, None] * quat_apply(quat, self._push_T)] + [(f / M)[:, None] * quat_apply(quat, self._push_F)] * M,
                 -1,
