@@ -22,8 +22,8 @@ What it shows (benchmarks/RESULTS.md, grip-physics issue): on 480 Hz physics wit
 the 0..10 kgf staircase in every world with a median error of 0.06-0.16 kgf per level (r = 0.999),
 and 92 of 96 training objects (errors <= 0.12 kgf per level from 1 kgf; r = 0.946-0.997 over three
 seeds: the largest objects, whose plans cannot reach their contacts, stay jammed at 4-14 kgf); on
-the default 120 Hz physics with 3 N m/rad drives the pinch slips out at 4-10 kgf. Primitive objects only (sphere, box, cylinder); every world starts its episode together
-(plan after a reset).
+the default 120 Hz physics with 3 N m/rad drives the pinch slips out at 4-10 kgf. Primitive objects
+only (sphere, box, cylinder); every world starts its episode together (plan after a reset).
 """
 
 from __future__ import annotations
@@ -249,7 +249,8 @@ class PinchController:
         n_w, offs_w = self.axis, pick(offs)
         tp, tm = pick(t_plus), pick(t_minus)
         self._contact_T = quat_apply_inv(quat, (tp + r_T)[:, None] * n_w)  # object frame
-        r_Fw = kin.capsule_radius[torch.as_tensor(_TIP_CAPSULES, device=dev)[self.partner]]  # (W, M)
+        caps = pick(tip_caps)  # the partners' distal capsules (W, M)
+        r_Fw = kin.capsule_radius[caps]
         self._contact_F = [
             quat_apply_inv(quat, offs_w[:, j] - (tm[:, j] + r_Fw[:, j])[:, None] * n_w) for j in range(M)
         ]
@@ -257,7 +258,6 @@ class PinchController:
         self._integral = torch.zeros(W, device=dev)
         self.push_kgf = torch.zeros(W, device=dev)
         self.advance = torch.zeros(W, 1 + M, device=dev)
-        caps = torch.as_tensor(_TIP_CAPSULES, device=dev)[self.partner]
         self._tip_rows = torch.cat([torch.full_like(caps[:, :1], _THUMB_TIP), caps], 1)  # collider rows (W, 1 + M)
         self._tip_share = cfg.hold_kgf * _G / 2 * torch.tensor([1.0] + [1.0 / M] * M, device=dev)  # [N]
         self._wrist0 = (sim.wrist_pos_w.clone(), sim.wrist_quat_w.clone())
