@@ -55,14 +55,25 @@ def test_pinch_keeps_a_released_can_and_follows_a_staircase_on_the_fine_physics(
         err = (torch.stack(grips) - level).abs().median()  # after 0.3 s of settling, as the issue measures
         assert err < 1.0, f"|grip - {level}| median {float(err):.2f} kgf"
     # a contact pose that squeezes by itself (every contact point 6 mm inside the can) and no grip asked for:
-    # the integral pulls the tips back, down to min_push_kgf (below zero push) and no further, and the can
-    # stays in the hand
+    # the integral pulls the tips back, down to min_push_kgf (below zero push) and no further; there the grip
+    # still exceeds the command (2.2-2.5 kgf without the back-off), so the contact pose backs off until the
+    # grip is the least one, min_kgf; the can stays in the hand, and a grip asked for again is followed
     ctrl.advance += 0.006
     pushes = []
-    for _ in range(30):
+    for _ in range(60):
         sim.step(ctrl.act(sim, zero))
         pushes.append(ctrl.push_kgf.clone())
-    assert abs(float(torch.stack(pushes).min()) - ctrl.cfg.min_push_kgf) < 1e-6 < -ctrl.cfg.min_push_kgf
+    cfg = ctrl.cfg
+    assert abs(float(torch.stack(pushes).min()) - cfg.min_push_kgf) < 1e-6 < -cfg.min_push_kgf
+    assert ((sim.grip_kgf - cfg.min_kgf).abs() < 0.2).all(), f"grip {sim.grip_kgf.tolist()} kgf"
+    assert (ctrl.opening > 0).all() and (ctrl.opening <= cfg.max_open).all()
+    assert ((sim.object_pos - ctrl.center).norm(dim=1) < 0.1).all()
+    grips = []
+    for i in range(30):
+        sim.step(ctrl.act(sim, torch.full((W,), 4.0)))
+        if i >= 9:
+            grips.append(sim.grip_kgf.clone())
+    assert (torch.stack(grips) - 4.0).abs().median() < 1.0
     assert ((sim.object_pos - ctrl.center).norm(dim=1) < 0.1).all()
 
 
@@ -93,6 +104,8 @@ def test_pinch_controller_refuses_what_it_cannot_grasp():
         PinchControllerConfig(partners=((1, 2), (3,)))
     with pytest.raises(ValueError, match="tip_admittance"):
         PinchControllerConfig(tip_admittance=-1.0)
+    with pytest.raises(ValueError, match="open_gain"):
+        PinchControllerConfig(max_open=-0.01)
     with pytest.raises(ValueError, match="push_time"):
         PinchController().plan(HandSimulator(SimConfig(num_worlds=1, hold_time=0.5)))
     with pytest.raises(RuntimeError, match="plan"):

@@ -15,14 +15,18 @@ surface advances, one pressing too hard backs off). From then on (:meth:`PinchCo
 drives' PD targets are the contact pose (damped least-squares IK each decision) plus ``J^T F / ke``:
 the thumb pushes along the axis with half the commanded grip and each partner with its share of the
 other half (Jacobian-transpose force control through the PD drives), plus an integral of the grip
-error. The wrist stays still after the release.
+error; where that push is floored (``min_push_kgf``) and the grip still exceeds the command, the contact
+pose itself backs off along the pushes (``open_gain``: a cascade for poses that squeeze by themselves and
+for objects the tips cannot span, where other capsules are jammed against them). The wrist stays still
+after the release.
 
 What it shows (benchmarks/RESULTS.md, grip-physics issue): on 480 Hz physics with drives of
 10 N m/rad and MuJoCo impratio 10 (``recipes/c1_480hz.toml``'s ``env.sim``) it holds the can through
 the 0..10 kgf staircase in every world with a median error of 0.06-0.16 kgf per level (r = 0.999),
-and 92 of 96 training objects (errors <= 0.12 kgf per level from 1 kgf; r = 0.946-0.997 over three
-seeds: the largest objects, whose plans cannot reach their contacts, stay jammed at 4-14 kgf); on
-the default 120 Hz physics with 3 N m/rad drives the pinch slips out at 4-10 kgf. Primitive objects
+and 92 of 96 training objects (errors <= 0.12 kgf per level from 1 kgf; r = 0.993-0.998 over three
+seeds, 0.946-0.997 without the back-off, when the largest objects, whose plans cannot reach their
+contacts, stayed jammed at 4-14 kgf); on the default 120 Hz physics with 3 N m/rad drives the pinch
+slips out at 4-10 kgf. Primitive objects
 only (sphere, box, cylinder); every world starts its episode together (plan after a reset).
 """
 
@@ -90,6 +94,13 @@ class PinchControllerConfig:
     frozen at the release. 0: off."""
     tip_travel: float = 0.02
     """Largest such move of a tip's contact point either way [m], and per decision a tenth of it."""
+    open_gain: float = 3e-4
+    """After the release, while the total push sits at ``min_push_kgf`` and the grip still exceeds the command
+    (a contact pose that squeezes by itself, or other capsules jammed against an object the tips cannot span),
+    every pinching tip's contact point backs off along its push by this much per kgf of excess grip, each
+    decision [m/kgf]; the back-off returns the same way once the grip falls short. 0: off."""
+    max_open: float = 0.03
+    """Largest such back-off [m] (the plans' residuals reach about 2 cm: benchmarks/RESULTS.md)."""
 
     def __post_init__(self):
         if not self.partners or len({len(g) for g in self.partners}) != 1:
@@ -98,6 +109,8 @@ class PinchControllerConfig:
             raise ValueError("PinchControllerConfig.partners: fingers are 1 (index) .. 4 (pinky)")
         if self.tip_admittance < 0.0 or self.tip_travel < 0.0:
             raise ValueError("PinchControllerConfig.tip_admittance and tip_travel must be >= 0")
+        if self.open_gain < 0.0 or self.max_open < 0.0:
+            raise ValueError("PinchControllerConfig.open_gain and max_open must be >= 0")
         if not 0.0 <= self.approach_time <= self.contact_time <= self.push_time:
             raise ValueError("PinchControllerConfig: 0 <= approach_time <= contact_time <= push_time [s]")
 
@@ -238,7 +251,8 @@ class PinchController:
         # from their contacts). All in the wrist frame. Then, from act: each pinching tip's move of its
         # contact point along its push (W, 1 + M), thumb first [m] (``tip_admittance``), and the total push
         # the tips were last commanded (W,) [kgf]: the commanded grip plus the integral, at least
-        # ``min_push_kgf`` after the release (0 before ``push_time``).
+        # ``min_push_kgf`` after the release (0 before ``push_time``); and every tip's back-off along its
+        # push (W,) [m] (``open_gain``).
         self.shift = pick(dw)
         self.center = c - self.shift
         self.axis, self.partner = pick(n), pick(part)
@@ -258,6 +272,7 @@ class PinchController:
         self._integral = torch.zeros(W, device=dev)
         self.push_kgf = torch.zeros(W, device=dev)
         self.advance = torch.zeros(W, 1 + M, device=dev)
+        self.opening = torch.zeros(W, device=dev)
         self._tip_rows = torch.cat([torch.full_like(caps[:, :1], _THUMB_TIP), caps], 1)  # collider rows (W, 1 + M)
         self._tip_share = cfg.hold_kgf * _G / 2 * torch.tensor([1.0] + [1.0 / M] * M, device=dev)  # [N]
         self._wrist0 = (sim.wrist_pos_w.clone(), sim.wrist_quat_w.clone())
@@ -328,18 +343,24 @@ class PinchController:
             target = torch.as_tensor(target_kgf, device=dev, dtype=torch.float32).expand(sim.num_worlds)
             cmd = torch.where(sim.held, torch.full_like(target, cfg.hold_kgf), target.clamp_min(cfg.min_kgf))
             pushing = t >= round(cfg.push_time / dd)
+            floor = torch.where(sim.held, 0.0, cfg.min_push_kgf)
             if pushing:
                 self._integral = (self._integral + cfg.ki * (cmd - sim.grip_kgf)).clamp(-5.0, 10.0)
+                backing = ~sim.held & ((self.push_kgf <= floor) | (self.opening > 0))
+                self.opening = torch.where(
+                    backing,
+                    (self.opening + cfg.open_gain * (sim.grip_kgf - cmd)).clamp(0.0, cfg.max_open),
+                    self.opening,
+                )
             c, quat = self.center, self._quat
             M = len(self._contact_F)
             if cfg.tip_admittance > 0:
                 self._admit(sim)
-            a = self.advance
+            a = self.advance - self.opening[:, None]
             contacts = [c + quat_apply(quat, self._contact_T + a[:, :1] * self._push_T)] + [
                 c + quat_apply(quat, f + a[:, 1 + j, None] * self._push_F) for j, f in enumerate(self._contact_F)
             ]
             self._q = self._track(self._q, torch.cat(contacts, -1))
-            floor = torch.where(sim.held, 0.0, cfg.min_push_kgf)
             self.push_kgf = torch.maximum(cmd + self._integral, floor) * float(pushing)
             f = self.push_kgf * (_G / 2)  # the thumb's push [N]
             F = torch.cat(
