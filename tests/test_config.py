@@ -109,19 +109,24 @@ def test_recipe_file_and_errors(tmp_path):
 
 
 @pytest.mark.parametrize(
-    "name", ["c1", "c2", "c3", "c4", "c5", "c6", "pr_off", "el_off", "smoke", "c1_480hz", "c1_240hz"]
+    "name", ["c1", "c2", "c3", "c4", "c5", "c6", "pr_off", "el_off", "smoke", "c1_480hz", "c1_240hz", "c1_stiff"]
 )
 def test_shipped_recipes_load(name):
     cfg = load_config(RECIPES / f"{name}.toml")
     assert cfg.run.name == name
-    expected = {"pr_off": "C1", "el_off": "C1", "smoke": "C1", "c1_480hz": "C1", "c1_240hz": "C1"}.get(
-        name, name.upper()
-    )
+    expected = {
+        "pr_off": "C1",
+        "el_off": "C1",
+        "smoke": "C1",
+        "c1_480hz": "C1",
+        "c1_240hz": "C1",
+        "c1_stiff": "C1",
+    }.get(name, name.upper())
     assert cfg.env.curriculum == expected
     assert cfg.model.el_off is (name == "el_off")
     assert cfg.env.proximity_reward is (name != "pr_off")
-    # the finer physics: the same 30 Hz decisions of 16 or 8 steps, stiffer drives
-    fine = name in ("c1_480hz", "c1_240hz")
+    # the gripping physics: the same 30 Hz decisions of 16, 8 or 4 steps, stiffer drives and friction
+    fine = name in ("c1_480hz", "c1_240hz", "c1_stiff")
     assert cfg.env.sim.substeps == {"c1_480hz": 16, "c1_240hz": 8}.get(name, 4)
     assert cfg.env.sim.hand.drive_ke == (10.0 if fine else 3.0)
     assert cfg.env.sim.physics_dt * cfg.env.sim.substeps == pytest.approx(1.0 / 30.0)
