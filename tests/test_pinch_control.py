@@ -1,11 +1,16 @@
 """The scripted pinch oracle: the hand's torch kinematics agree with the simulator, and on the finer
 physics (480 Hz, 10 N m/rad drives) the pinch keeps a released can and follows a grip staircase."""
 
+import dataclasses
+from pathlib import Path
+
 import pytest
 import torch
 
+from forcegrip_rl.envs import make_sim_config
 from forcegrip_rl.envs.config import CAN_SIZE
 from forcegrip_rl.pinch_control import PinchController, PinchControllerConfig
+from forcegrip_rl.recipes.config import load_config
 from forcegrip_rl.sim import HandConfig, HandSimulator, ObjectConfig, SimConfig
 from forcegrip_rl.sim.kinematics import HandKinematics
 
@@ -110,3 +115,25 @@ def test_pinch_controller_refuses_what_it_cannot_grasp():
         PinchController().plan(HandSimulator(SimConfig(num_worlds=1, hold_time=0.5)))
     with pytest.raises(RuntimeError, match="plan"):
         PinchController().act(HandSimulator(SimConfig(num_worlds=1)), 1.0)
+
+
+def test_pinch_follows_the_can_on_the_stiff_recipes_default_step_rate():
+    # recipes/c1_stiff.toml: the default 120 Hz steps, with the stiffer drives and friction
+    env_cfg = load_config(Path(__file__).resolve().parents[1] / "recipes" / "c1_stiff.toml").env
+    W = 4
+    sim_cfg = make_sim_config(dataclasses.replace(env_cfg, object_shape="can"), W, "cpu", seed=0)
+    assert sim_cfg.substeps == 4 and sim_cfg.object.fixed_size == CAN_SIZE
+    sim = HandSimulator(dataclasses.replace(sim_cfg, hold_time=1.5))
+    ctrl = PinchController()
+    ctrl.plan(sim)
+    for _ in range(45 + 30):
+        sim.step(ctrl.act(sim, torch.zeros(W)))
+    for level in (2.0, 6.0, 10.0):
+        grips = []
+        for i in range(30):
+            sim.step(ctrl.act(sim, torch.full((W,), level)))
+            if i >= 9:
+                grips.append(sim.grip_kgf.clone())
+        assert ((sim.object_pos - ctrl.center).norm(dim=1) < 0.1).all(), f"lost the can at {level} kgf"
+        err = (torch.stack(grips) - level).abs().median()
+        assert err < 1.0, f"|grip - {level}| median {float(err):.2f} kgf"

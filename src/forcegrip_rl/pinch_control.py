@@ -25,8 +25,10 @@ What it shows (benchmarks/RESULTS.md, grip-physics issue): on 480 Hz physics wit
 the 0..10 kgf staircase in every world with a median error of 0.06-0.16 kgf per level (r = 0.999),
 and 92 of 96 training objects (errors <= 0.12 kgf per level from 1 kgf; r = 0.993-0.998 over three
 seeds, 0.946-0.997 without the back-off, when the largest objects, whose plans cannot reach their
-contacts, stayed jammed at 4-14 kgf); on the default 120 Hz physics with 3 N m/rad drives the pinch
-slips out at 4-10 kgf. Primitive objects
+contacts, stayed jammed at 4-14 kgf). The same holds at 240 Hz and at the default 120 Hz once the drives
+and friction are as stiff (``recipes/c1_240hz.toml``, ``recipes/c1_stiff.toml``: 0.84-0.97 of the training
+objects, r >= 0.98); with the default 3 N m/rad drives and impratio 1 it keeps 0.66 of the cans and
+falls 3 kgf short at 10 kgf. Primitive objects
 only (sphere, box, cylinder); every world starts its episode together (plan after a reset).
 """
 
