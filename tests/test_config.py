@@ -114,14 +114,7 @@ def test_recipe_file_and_errors(tmp_path):
 def test_shipped_recipes_load(name):
     cfg = load_config(RECIPES / f"{name}.toml")
     assert cfg.run.name == name
-    expected = {
-        "pr_off": "C1",
-        "el_off": "C1",
-        "smoke": "C1",
-        "c1_480hz": "C1",
-        "c1_240hz": "C1",
-        "c1_stiff": "C1",
-    }.get(name, name.upper())
+    expected = name.upper() if name in ("c1", "c2", "c3", "c4", "c5", "c6") else "C1"  # the others are C1 variants
     assert cfg.env.curriculum == expected
     assert cfg.model.el_off is (name == "el_off")
     assert cfg.env.proximity_reward is (name != "pr_off")

@@ -25,6 +25,25 @@ FINE = {"physics_dt": 1.0 / 480.0, "substeps": 16, "impratio": 10.0, "hand": Han
 """recipes/c1_480hz.toml's physics."""
 
 
+def _grasp(sim, ctrl):
+    """Plan, then the 1.5 s hold (the grasp) and 1 s at the least grip."""
+    ctrl.plan(sim)
+    zero = torch.zeros(sim.num_worlds)
+    for _ in range(45 + 30):
+        sim.step(ctrl.act(sim, zero))
+
+
+def _hold_level(sim, ctrl, level):
+    """1 s at ``level`` kgf: the median |grip - level| after 0.3 s of settling, as the issue measures [kgf],
+    and which worlds still hold the object (W,)."""
+    grips = []
+    for i in range(30):
+        sim.step(ctrl.act(sim, torch.full((sim.num_worlds,), level)))
+        if i >= 9:
+            grips.append(sim.grip_kgf.clone())
+    return (torch.stack(grips) - level).abs().median(), (sim.object_pos - ctrl.center).norm(dim=1) < 0.1
+
+
 def test_hand_kinematics_matches_the_simulators_fingertips():
     sim = HandSimulator(SimConfig(num_worlds=3, seed=1, hold_time=100.0))
     q_start = sim.dof_pos.clone()
@@ -44,26 +63,18 @@ def test_pinch_keeps_a_released_can_and_follows_a_staircase_on_the_fine_physics(
     W = 4
     sim = HandSimulator(SimConfig(num_worlds=W, seed=4, hold_time=1.5, object=ObjectConfig(**CAN), **FINE))
     ctrl = PinchController()
-    ctrl.plan(sim)
+    _grasp(sim, ctrl)
     assert ctrl.residual.max() < 0.01  # every plan reaches its contacts within 1 cm
-    zero = torch.zeros(W)
-    for _ in range(45 + 30):  # the 1.5 s hold (grasp), then 1 s at the least grip
-        sim.step(ctrl.act(sim, zero))
-    for level in (2.0, 4.0, 6.0, 8.0, 10.0):  # 1 s per level
-        grips = []
-        for i in range(30):
-            sim.step(ctrl.act(sim, torch.full((W,), level)))
-            if i >= 9:
-                grips.append(sim.grip_kgf.clone())
-        held = (sim.object_pos - ctrl.center).norm(dim=1) < 0.1
+    for level in (2.0, 4.0, 6.0, 8.0, 10.0):
+        err, held = _hold_level(sim, ctrl, level)
         assert held.all(), f"lost the can at {level} kgf: {held.tolist()}"
-        err = (torch.stack(grips) - level).abs().median()  # after 0.3 s of settling, as the issue measures
         assert err < 1.0, f"|grip - {level}| median {float(err):.2f} kgf"
     # a contact pose that squeezes by itself (every contact point 6 mm inside the can) and no grip asked for:
     # the integral pulls the tips back, down to min_push_kgf (below zero push) and no further; there the grip
     # still exceeds the command (2.2-2.5 kgf without the back-off), so the contact pose backs off until the
     # grip is the least one, min_kgf; the can stays in the hand, and a grip asked for again is followed
     ctrl.advance += 0.006
+    zero = torch.zeros(W)
     pushes = []
     for _ in range(60):
         sim.step(ctrl.act(sim, zero))
@@ -73,13 +84,8 @@ def test_pinch_keeps_a_released_can_and_follows_a_staircase_on_the_fine_physics(
     assert ((sim.grip_kgf - cfg.min_kgf).abs() < 0.2).all(), f"grip {sim.grip_kgf.tolist()} kgf"
     assert (ctrl.opening > 0).all() and (ctrl.opening <= cfg.max_open).all()
     assert ((sim.object_pos - ctrl.center).norm(dim=1) < 0.1).all()
-    grips = []
-    for i in range(30):
-        sim.step(ctrl.act(sim, torch.full((W,), 4.0)))
-        if i >= 9:
-            grips.append(sim.grip_kgf.clone())
-    assert (torch.stack(grips) - 4.0).abs().median() < 1.0
-    assert ((sim.object_pos - ctrl.center).norm(dim=1) < 0.1).all()
+    err, held = _hold_level(sim, ctrl, 4.0)
+    assert err < 1.0 and held.all()
 
 
 def test_tip_admittance_advances_tips_short_of_the_surface_and_freezes_at_the_release():
@@ -125,15 +131,8 @@ def test_pinch_follows_the_can_on_the_stiff_recipes_default_step_rate():
     assert sim_cfg.substeps == 4 and sim_cfg.object.fixed_size == CAN_SIZE
     sim = HandSimulator(dataclasses.replace(sim_cfg, hold_time=1.5))
     ctrl = PinchController()
-    ctrl.plan(sim)
-    for _ in range(45 + 30):
-        sim.step(ctrl.act(sim, torch.zeros(W)))
+    _grasp(sim, ctrl)
     for level in (2.0, 6.0, 10.0):
-        grips = []
-        for i in range(30):
-            sim.step(ctrl.act(sim, torch.full((W,), level)))
-            if i >= 9:
-                grips.append(sim.grip_kgf.clone())
-        assert ((sim.object_pos - ctrl.center).norm(dim=1) < 0.1).all(), f"lost the can at {level} kgf"
-        err = (torch.stack(grips) - level).abs().median()
+        err, held = _hold_level(sim, ctrl, level)
+        assert held.all(), f"lost the can at {level} kgf: {held.tolist()}"
         assert err < 1.0, f"|grip - {level}| median {float(err):.2f} kgf"

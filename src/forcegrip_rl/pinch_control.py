@@ -28,8 +28,8 @@ seeds, 0.946-0.997 without the back-off, when the largest objects, whose plans c
 contacts, stayed jammed at 4-14 kgf). The same holds at 240 Hz and at the default 120 Hz once the drives
 and friction are as stiff (``recipes/c1_240hz.toml``, ``recipes/c1_stiff.toml``: 0.84-0.97 of the training
 objects, r >= 0.98); with the default 3 N m/rad drives and impratio 1 it keeps 0.66 of the cans and
-falls 3 kgf short at 10 kgf. Primitive objects
-only (sphere, box, cylinder); every world starts its episode together (plan after a reset).
+falls 3 kgf short at 10 kgf. Primitive objects only (sphere, box, cylinder); every world starts its
+episode together (plan after a reset).
 """
 
 from __future__ import annotations
