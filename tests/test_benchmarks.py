@@ -116,3 +116,47 @@ def test_policy_hold_protocols_on_the_shipped_policy():
     assert row["holding"] == 1.0 and 2.5 < row["median_grip_kgf"] < 7.5, row
     stair = policy_hold.staircase(policy, args, "sphere", steps_per_level=2)  # u = 0, then 0 and 1
     assert len(stair["median_abs_error_per_level"]) == 2 and 0.0 <= stair["holding"] <= 1.0
+
+
+PROBE = '''
+import json, sys
+import warp as wp
+
+@wp.kernel
+def double(a: wp.array(dtype=float)):
+    a[wp.tid()] = a[wp.tid()] * 2.0
+
+a = wp.ones(3, dtype=float, device="cpu")
+wp.launch(double, dim=3, inputs=[a], device="cpu")
+module = wp.get_module(double.__module__)
+states = [module.get_module_identifier()]
+
+@wp.kernel
+def halve(a: wp.array(dtype=float)):  # the module gains a kernel after its first load: a second state
+    a[wp.tid()] = a[wp.tid()] * 0.5
+
+wp.launch(halve, dim=3, inputs=[a], device="cpu")
+states.append(module.get_module_identifier())
+json.dump({"version": wp.__version__, "states": states}, open(sys.argv[1], "w"))
+'''
+
+
+def test_gpu_kernel_cache_holds_every_state_a_module_was_loaded_in(tmp_path):
+    """A fresh GPU machine looks up ``<version>/<module id>/<module id>.sm90.cubin`` for each state of each
+    module it loads; the harvester must write each state that the program loaded, not only the last."""
+    import json
+    import tarfile
+
+    import warp_cuda_cache
+
+    probe, states, out = tmp_path / "probe.py", tmp_path / "states.json", tmp_path / "cache.tar.xz"
+    probe.write_text(PROBE)
+    assert warp_cuda_cache.main(["--out", str(out), "--run", f"{probe} {states}"]) == 0
+    seen = json.loads(states.read_text())
+    assert len(set(seen["states"])) == 2
+    with tarfile.open(out) as tar:
+        names = set(tar.getnames())
+        for ident in seen["states"]:
+            cubin = f"{seen['version']}/{ident}/{ident}.sm90.cubin"
+            assert cubin in names and f"{seen['version']}/{ident}/{ident}.meta" in names
+            assert tar.extractfile(cubin).read(4) == b"\x7fELF"
