@@ -13,7 +13,8 @@ Per object set (training primitives, each type alone, the evaluation can), with 
 - ``pinch``: the same staircase with :class:`forcegrip_rl.pinch_control.PinchController` (an antipodal
   pinch planned by kinematics, the wrist moving during a 1.5 s hold and still after it; holding: the
   object within 10 cm of where the plan put it; r also over the worlds whose plan reaches its contacts
-  within 1 cm). Primitive objects only.
+  within 1 cm). Primitives and meshes (``--objects mesh --mesh FILE``: the file's mesh, drawn as the
+  training objects are, rotation and offset).
 
     python benchmarks/grip_range.py --worlds 16 --out grip_range.json [--set contact_mass=None ...]
     python benchmarks/grip_range.py --objects training can --tests pinch --set physics_dt=1/480 \
@@ -49,12 +50,16 @@ SETS = {
         "offset_min": (0.0, 0.0, 0.0),
         "offset_max": (0.0, 0.0, 0.0),
     },
+    "mesh": {"types": ("mesh",)},  # the --mesh file, random rotation and offset as the training objects
 }
 
 
 def make_sim(objects: str, worlds: int, seed: int, overrides: dict, **kw) -> HandSimulator:
     sim_kw = {**overrides, **kw}
-    return HandSimulator(SimConfig(num_worlds=worlds, seed=seed, object=ObjectConfig(**SETS[objects]), **sim_kw))
+    mesh = {"mesh_file": sim_kw.pop("mesh_file")} if objects == "mesh" else {}
+    sim_kw.pop("mesh_file", None)
+    obj = ObjectConfig(**SETS[objects], **mesh)
+    return HandSimulator(SimConfig(num_worlds=worlds, seed=seed, object=obj, **sim_kw))
 
 
 def pearson(t: torch.Tensor, g: torch.Tensor) -> float:
@@ -182,9 +187,12 @@ def main(argv=None) -> int:
         metavar="KEY=VALUE",
         help="PinchControllerConfig override for --tests pinch (Python literal)",
     )
+    p.add_argument("--mesh", metavar="FILE", help="the mesh file of --objects mesh (any format trimesh reads; metres)")
     p.add_argument("--out", default=None, help="append one JSON line per object set to this file")
     args = p.parse_args(argv)
-    overrides = {"device": args.device}
+    if ("mesh" in args.objects) != (args.mesh is not None):
+        p.error("--objects mesh and --mesh FILE go together")
+    overrides = {"device": args.device, "mesh_file": args.mesh}
     try:
         for item in args.set:
             key, _, value = item.partition("=")

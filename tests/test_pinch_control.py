@@ -136,3 +136,25 @@ def test_pinch_follows_the_can_on_the_stiff_recipes_default_step_rate():
         err, held = _hold_level(sim, ctrl, level)
         assert held.all(), f"lost the can at {level} kgf: {held.tolist()}"
         assert err < 1.0, f"|grip - {level}| median {float(err):.2f} kgf"
+
+
+def test_pinch_follows_a_mesh_object_that_no_primitive_describes():
+    """A hexagonal prism given as a triangle mesh (the shapes of unseen objects): the plan reads the mesh's
+    distance field, and on recipes/c1_stiff.toml's physics the pinch keeps the released prism and follows
+    the grip (measured: errors 0.003-0.18 kgf at 1..10 kgf over 4 worlds)."""
+    import trimesh
+
+    env_cfg = load_config(Path(__file__).resolve().parents[1] / "recipes" / "c1_stiff.toml").env
+    W = 2
+    sim_cfg = make_sim_config(dataclasses.replace(env_cfg, object_shape="can"), W, "cpu", seed=0)
+    prism = trimesh.creation.cylinder(radius=0.03, height=0.11, sections=6)
+    obj = ObjectConfig(**{**CAN, "types": ("mesh",), "fixed_size": None}, mesh=prism)
+    sim = HandSimulator(dataclasses.replace(sim_cfg, hold_time=1.5, object=obj))
+    assert (sim.object_type == 3).all()
+    ctrl = PinchController()
+    _grasp(sim, ctrl)
+    assert ctrl.residual.max() < 0.01
+    for level in (2.0, 6.0, 10.0):
+        err, held = _hold_level(sim, ctrl, level)
+        assert held.all(), f"lost the prism at {level} kgf: {held.tolist()}"
+        assert err < 1.0, f"|grip - {level}| median {float(err):.2f} kgf"

@@ -3,7 +3,8 @@
 Per world, once at the start of an episode (:meth:`PinchController.plan`), the hand's kinematics
 (:class:`~forcegrip_rl.sim.kinematics.HandKinematics`) choose a pinch: an axis through the object's
 centre whose two surface points have opposite normals (the object's local +-x, +-y, +-z, and for
-cylinders 8 radial directions), a group of fingers opposing the thumb (``partners``) and, optionally,
+cylinders and meshes 8 radial directions about local z; on a mesh, whose principal axes these are, only
+axes whose two contacts face along them, from its distance field), a group of fingers opposing the thumb (``partners``) and, optionally,
 a wrist translation that brings the object within reach. Adam over the thumb's and the partners'
 DoFs (and the wrist shift) puts the thumb's and the partners' distal capsule ends on the surface at
 either end of the axis, with every other capsule kept out of the object; the pinch of least loss wins.
@@ -28,17 +29,22 @@ seeds, 0.946-0.997 without the back-off, when the largest objects, whose plans c
 contacts, stayed jammed at 4-14 kgf). The same holds at 240 Hz and at the default 120 Hz once the drives
 and friction are as stiff (``recipes/c1_240hz.toml``, ``recipes/c1_stiff.toml``: 0.84-0.97 of the training
 objects, r >= 0.98); with the default 3 N m/rad drives and impratio 1 it keeps 0.66 of the cans and
-falls 3 kgf short at 10 kgf. Primitive objects only (sphere, box, cylinder); every world starts its
-episode together (plan after a reset).
+falls 3 kgf short at 10 kgf. Primitives (sphere, box, cylinder) and the simulator's mesh object, whose
+signed distance the plan samples once on a grid (a hexagonal prism: 0.003-0.18 kgf errors at 1..10 kgf on
+``c1_stiff``); every world starts its episode together (plan after a reset).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
+import torch.nn.functional as F
+import warp as wp
 
 from forcegrip_rl.control import DIGIT_CAPSULES
+from forcegrip_rl.sensors.geometry import mesh_surface
 from forcegrip_rl.sim.kinematics import HandKinematics
 from forcegrip_rl.sim.rotations import quat_apply, quat_apply_inv
 
@@ -117,26 +123,91 @@ class PinchControllerConfig:
             raise ValueError("PinchControllerConfig: 0 <= approach_time <= contact_time <= push_time [s]")
 
 
-def _sdf(p: torch.Tensor, typ: torch.Tensor, size: torch.Tensor) -> torch.Tensor:
+@wp.kernel(enable_backward=False)
+def _mesh_sdf_kernel(mesh: wp.uint64, lo: wp.vec3, step: wp.vec3, max_dist: float, sdf: wp.array3d(dtype=float)):
+    """Signed distance [m] to the mesh at every node (i, j, k) of a grid from ``lo`` with spacing ``step``."""
+    i, j, k = wp.tid()
+    p = lo + wp.cw_mul(wp.vec3(float(i), float(j), float(k)), step)
+    sdf[i, j, k] = mesh_surface(p, mesh, max_dist).sdf
+
+
+class _MeshSDF:
+    """Signed distance [m] to a triangle mesh (object frame; > 0 outside), trilinear between the nodes of a
+    grid sampled once over the mesh's bounds plus ``margin``; outside the grid, the distance to the grid's
+    nearest point is added (an upper bound, exact enough for the clearance there). Differentiable in p."""
+
+    def __init__(self, mesh, device, resolution: int = 64, margin: float = 0.04):
+        verts = np.asarray(mesh.vertices, dtype=np.float32)
+        lo, hi = verts.min(0) - margin, verts.max(0) + margin
+        wp.init()
+        wd = wp.device_from_torch(torch.device(device))
+        wmesh = wp.Mesh(
+            points=wp.array(verts, dtype=wp.vec3, device=wd),
+            indices=wp.array(np.asarray(mesh.faces, dtype=np.int32).ravel(), dtype=wp.int32, device=wd),
+        )
+        grid = wp.empty((resolution,) * 3, dtype=float, device=wd)
+        step = (hi - lo) / (resolution - 1)
+        wp.launch(
+            _mesh_sdf_kernel, dim=grid.shape, inputs=[wmesh.id, wp.vec3(*lo), wp.vec3(*step), 1.0, grid], device=wd
+        )
+        self.grid = wp.to_torch(grid).clone()[None, None]  # (1, 1, x, y, z)
+        self.lo, self.hi = torch.as_tensor(lo, device=device), torch.as_tensor(hi, device=device)
+
+    def __call__(self, p: torch.Tensor) -> torch.Tensor:
+        pc = torch.maximum(torch.minimum(p, self.hi), self.lo)
+        g = (2.0 * (pc - self.lo) / (self.hi - self.lo) - 1.0).flip(-1)  # grid_sample reads (z, y, x) as (x, y, z)
+        d = F.grid_sample(self.grid, g.reshape(1, -1, 1, 1, 3), mode="bilinear", align_corners=True)
+        return d.reshape(p.shape[:-1]) + (p - pc).norm(dim=-1)
+
+
+def _sdf(p: torch.Tensor, typ: torch.Tensor, size: torch.Tensor, mesh: _MeshSDF | None = None) -> torch.Tensor:
     """Signed distance [m] of points ``p`` (..., 3) in the object frame to a sphere/ellipsoid (type 0,
-    scaled approximation), box (1, half extents) or cylinder (2, radius, radius, half height)."""
+    scaled approximation), box (1, half extents), cylinder (2, radius, radius, half height) or the mesh (3)."""
     ell = ((p / size).norm(dim=-1) - 1.0) * size.min(-1).values
     q = p.abs() - size
     box = q.clamp_min(0).norm(dim=-1) + q.max(-1).values.clamp_max(0)
     d2 = torch.stack([p[..., :2].norm(dim=-1) - size[..., 0], p[..., 2].abs() - size[..., 2]], -1)
     cyl = d2.clamp_min(0).norm(dim=-1) + d2.max(-1).values.clamp_max(0)
-    return torch.where(typ == 0, ell, torch.where(typ == 1, box, cyl))
+    out = torch.where(typ == 0, ell, torch.where(typ == 1, box, cyl))
+    return out if mesh is None else torch.where(typ == 3, mesh(p), out)
 
 
-def _surface_along(quat, typ, size, n, origin):
+def _surface_along(quat, typ, size, n, origin, mesh: _MeshSDF | None = None):
     """Distance t >= 0 [m] from ``origin`` (relative to the object's centre, wrist frame) along the unit
-    ``n`` to the object's surface (bisection, 0.2 m at most)."""
-    lo, hi = torch.zeros(n.shape[:-1], device=n.device), torch.full(n.shape[:-1], 0.2, device=n.device)
-    for _ in range(30):
-        mid = (lo + hi) / 2
-        inside = _sdf(quat_apply_inv(quat, origin + mid[..., None] * n), typ, size) < 0
-        lo, hi = torch.where(inside, mid, lo), torch.where(inside, hi, mid)
-    return (lo + hi) / 2
+    ``n`` to the object's surface (0.2 m at most): bisection from inside for the (convex) primitives; for a
+    mesh, which need not be convex, the outermost crossing (where a tip coming from outside meets it)."""
+
+    def inside(t):
+        return _sdf(quat_apply_inv(quat, origin + t[..., None] * n), typ, size, mesh) < 0
+
+    def bisect(lo, hi):
+        for _ in range(30):
+            mid = (lo + hi) / 2
+            ins = inside(mid)
+            lo, hi = torch.where(ins, mid, lo), torch.where(ins, hi, mid)
+        return (lo + hi) / 2
+
+    zero = torch.zeros(n.shape[:-1], device=n.device)
+    t = bisect(zero, zero + 0.2)
+    if mesh is None:
+        return t
+    ts = torch.linspace(0.0, 0.2, 101, device=n.device)
+    ins = torch.stack([inside(zero + x) for x in ts], -1)
+    last = torch.where(ins, torch.arange(101, device=n.device), 0).amax(-1)  # the outermost inside sample
+    return torch.where(typ == 3, bisect(ts[last], ts[last] + 0.002), t)
+
+
+def _faces_axis(mesh: _MeshSDF, quat, n, t_plus, t_minus, offs, min_cos: float = 0.8) -> torch.Tensor:
+    """Whether a pinch's contacts on the mesh face along its axis ``n`` (..., 3): the outward normal (the
+    distance's gradient) at the thumb's point ``t_plus n`` within acos(min_cos) of +n and at every partner's
+    ``offs_j - t_minus_j n`` of -n (friction holds within 45 deg at mu 1)."""
+    pts = torch.cat([(t_plus[..., None] * n)[..., None, :], offs - t_minus[..., None] * n[..., None, :]], -2)
+    with torch.enable_grad():
+        x = quat_apply_inv(quat[..., None, :], pts).detach().requires_grad_(True)
+        (g,) = torch.autograd.grad(mesh(x).sum(), x)
+    normal = quat_apply(quat[..., None, :], g / g.norm(dim=-1, keepdim=True).clamp_min(1e-9))
+    cos = (normal * n[..., None, :]).sum(-1) * torch.tensor([1.0] + [-1.0] * offs.shape[-2], device=n.device)
+    return (cos > min_cos).all(-1)
 
 
 class PinchController:
@@ -149,15 +220,13 @@ class PinchController:
     def __init__(self, config: PinchControllerConfig | None = None):
         self.cfg = config or PinchControllerConfig()
         self._kin: HandKinematics | None = None
+        self._mesh: tuple[object, _MeshSDF] | None = None  # the simulator's mesh and its distance grid
 
     # ------------------------------------------------------------------ plan
     def plan(self, sim) -> None:
         """Choose every world's pinch (axis, partners, wrist shift) and its contact and pre-grasp poses
-        from the simulator's current object poses. Raises ValueError for mesh objects or a hold too short
-        for the grasp."""
+        from the simulator's current object poses. Raises ValueError for a hold too short for the grasp."""
         cfg, dev = self.cfg, sim.torch_device
-        if bool((sim.object_type > 2).any()):
-            raise ValueError("PinchController plans on primitive objects only (sphere, box, cylinder)")
         if not sim.cfg.hold_time > cfg.push_time:
             raise ValueError(
                 f"PinchController needs the object held longer than push_time ({cfg.push_time} s) to grasp it; "
@@ -166,6 +235,11 @@ class PinchController:
         if self._kin is None or self._kin.device != torch.device(dev):
             self._kin = HandKinematics(dev)
         kin = self._kin
+        mesh = None
+        if bool((sim.object_type == 3).any()):
+            if self._mesh is None or self._mesh[0] is not sim.cfg.object.mesh:
+                self._mesh = (sim.cfg.object.mesh, _MeshSDF(sim.cfg.object.mesh, dev))
+            mesh = self._mesh[1]
         W, M, P = sim.num_worlds, len(cfg.partners[0]), len(cfg.partners)
         c, quat = sim.object_pos.clone(), sim.object_quat.clone()
         typ, size = sim.object_type.clone(), sim.object_size.clone()
@@ -176,8 +250,9 @@ class PinchController:
         eye = torch.eye(3, device=dev)
         local = torch.cat([eye, -eye, torch.stack([ang.cos(), ang.sin(), torch.zeros_like(ang)], 1)])
         A = len(local)
-        invalid = (torch.arange(A, device=dev)[None] >= 6) & (typ[:, None] != 2)  # radial: cylinders only
         B = (W, A, P)
+        radial = torch.arange(A, device=dev)[None, :, None] >= 6
+        invalid = (radial & (typ[:, None, None] != 2) & (typ[:, None, None] != 3)).expand(B)  # cylinders, meshes
         n = quat_apply(quat[:, None], local[None].expand(W, A, 3))[:, :, None].expand(*B, 3)
         qw = quat[:, None, None].expand(*B, 4)
         tw, sw = typ[:, None, None].expand(*B), size[:, None, None].expand(*B, 3)
@@ -187,8 +262,10 @@ class PinchController:
         side = torch.where(side.norm(dim=-1, keepdim=True) > 0.3, side, alt - (alt * n).sum(-1, keepdim=True) * n)
         side = side / side.norm(dim=-1, keepdim=True)
         offs = (torch.arange(M, device=dev) - (M - 1) / 2)[:, None] * cfg.spread * side[..., None, :]  # (*B, M, 3)
-        t_plus = _surface_along(qw, tw, sw, n, torch.zeros_like(n))
-        t_minus = torch.stack([_surface_along(qw, tw, sw, -n, offs[..., j, :]) for j in range(M)], -1)
+        t_plus = _surface_along(qw, tw, sw, n, torch.zeros_like(n), mesh)
+        t_minus = torch.stack([_surface_along(qw, tw, sw, -n, offs[..., j, :], mesh) for j in range(M)], -1)
+        if mesh is not None:  # a mesh's contacts need not face along the axis: within ~37 deg of it, or invalid
+            invalid = invalid | ((typ[:, None, None] == 3) & ~_faces_axis(mesh, qw, n, t_plus, t_minus, offs))
         part = torch.as_tensor(cfg.partners, device=dev)[None, None].expand(*B, M)
         free = torch.zeros(*B, 23, dtype=torch.bool, device=dev)
         free[..., list(_DIGIT_ALL_DOFS[0])] = True
@@ -227,6 +304,7 @@ class PinchController:
                     quat_apply_inv(qw[..., None, None, :], pts - ce[..., None, None, :]),
                     tw[..., None, None],
                     sw[..., None, None, :],
+                    mesh,
                 )
                 pen = (kin.capsule_radius[:, None] + cfg.clearance - sd).clamp_min(0)
                 # the thumb's distal capsule is held out lightly except at its end point (the contact)
@@ -239,7 +317,7 @@ class PinchController:
                 opt.zero_grad()
                 loss.sum().backward()
                 opt.step()
-            return q.detach(), loss.detach() + 1e3 * invalid[:, :, None], z.detach(), dw.detach()
+            return q.detach(), loss.detach() + 1e3 * invalid, z.detach(), dw.detach()
 
         with torch.enable_grad():
             q_grasp, loss, z, dw = solve(0.0)
