@@ -1,14 +1,14 @@
 """Build a GPU machine's Warp kernel cache on a machine without a GPU, so a fresh one skips its cold compile.
 
 A fresh GPU machine spends about 140 s compiling the Warp and MuJoCo Warp kernels before a benchmark or a
-training slice starts. This script runs the same programs here on the CPU, small (few worlds, one or two
-epochs), which makes every Warp module they use exist with the kernels they use, then compiles each of
-those modules, each time it is loaded, ahead of time for the GPU's architecture (``wp.compile_aot_module``, NVRTC, no GPU needed)
-and packs the result as a tar.xz laid out like ``$WARP_CACHE_PATH``:
-``gpu_train_slice.sh`` and the bundle's ``CACHE_IN=FILE`` unpack it there. A module whose hash differs on
-the GPU (kernels that are only created on CUDA, or launched there with another block size) is compiled
-there as usual, so a partial match costs nothing but its files; Warp's log ("(cached)" against
-"(compiled)") shows how much was matched.
+training slice starts. This script runs the same programs here on the CPU, small (few worlds, two epochs),
+and each time one of them loads a Warp module it compiles that module, in the state it is in then (a
+module gains kernels and overloads as a program runs, and the GPU loads each state), ahead of time for the
+GPU's architecture (``wp.compile_aot_module``, NVRTC, no GPU needed). The result is packed as a tar.xz
+laid out like ``$WARP_CACHE_PATH``, for ``gpu_train_slice.sh``'s ``CACHE_IN=FILE`` or a plain ``tar -xJf``
+there. A module whose hash differs on the GPU (kernels only created on CUDA, or launched there with
+another block size) is compiled there as usual, so a partial match costs nothing but its files; the
+number of cubins in ``$WARP_CACHE_PATH`` before and after a program shows how much was matched.
 
 Warp picks CUBIN over PTX when the driver's CUDA version is older than Warp's toolkit (13.0 drivers on
 the GPU machines, 13.4 in warp-lang 1.19), so CUBIN is written; ``--ptx`` writes PTX as well.
