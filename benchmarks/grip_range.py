@@ -56,10 +56,7 @@ SETS = {
 
 def make_sim(objects: str, worlds: int, seed: int, overrides: dict, **kw) -> HandSimulator:
     sim_kw = {**overrides, **kw}
-    mesh = {"mesh_file": sim_kw.pop("mesh_file")} if objects == "mesh" else {}
-    sim_kw.pop("mesh_file", None)
-    obj = ObjectConfig(**SETS[objects], **mesh)
-    return HandSimulator(SimConfig(num_worlds=worlds, seed=seed, object=obj, **sim_kw))
+    return HandSimulator(SimConfig(num_worlds=worlds, seed=seed, object=ObjectConfig(**SETS[objects]), **sim_kw))
 
 
 def pearson(t: torch.Tensor, g: torch.Tensor) -> float:
@@ -192,7 +189,9 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     if ("mesh" in args.objects) != (args.mesh is not None):
         p.error("--objects mesh and --mesh FILE go together")
-    overrides = {"device": args.device, "mesh_file": args.mesh}
+    if args.mesh:
+        SETS["mesh"] = {**SETS["mesh"], "mesh_file": args.mesh}
+    overrides = {"device": args.device}
     try:
         for item in args.set:
             key, _, value = item.partition("=")
@@ -211,6 +210,8 @@ def main(argv=None) -> int:
     for objects in args.objects:
         shown = {k: (dataclasses.asdict(v) if dataclasses.is_dataclass(v) else v) for k, v in overrides.items()}
         row = {"objects": objects, "worlds": args.worlds, "seed": args.seed, "overrides": shown}
+        if objects == "mesh":
+            row["mesh_file"] = args.mesh
         if "pinch" in args.tests:
             row["pinch_config"] = dataclasses.asdict(pinch_cfg)
         for name in args.tests:

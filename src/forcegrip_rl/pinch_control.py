@@ -4,8 +4,8 @@ Per world, once at the start of an episode (:meth:`PinchController.plan`), the h
 (:class:`~forcegrip_rl.sim.kinematics.HandKinematics`) choose a pinch: an axis through the object's
 centre whose two surface points have opposite normals (the object's local +-x, +-y, +-z, and for
 cylinders and meshes 8 radial directions about local z; on a mesh, whose principal axes these are, only
-axes whose two contacts face along them, from its distance field), a group of fingers opposing the thumb (``partners``) and, optionally,
-a wrist translation that brings the object within reach. Adam over the thumb's and the partners'
+axes whose two contacts face along them, from its distance field), a group of fingers opposing the thumb
+(``partners``) and, optionally, a wrist translation that brings the object within reach. Adam over the thumb's and the partners'
 DoFs (and the wrist shift) puts the thumb's and the partners' distal capsule ends on the surface at
 either end of the axis, with every other capsule kept out of the object; the pinch of least loss wins.
 
@@ -46,6 +46,7 @@ import warp as wp
 from forcegrip_rl.control import DIGIT_CAPSULES
 from forcegrip_rl.sensors.geometry import mesh_surface
 from forcegrip_rl.sim.kinematics import HandKinematics
+from forcegrip_rl.sim.objects import warp_mesh
 from forcegrip_rl.sim.rotations import quat_apply, quat_apply_inv
 
 __all__ = ["PinchController", "PinchControllerConfig"]
@@ -141,10 +142,7 @@ class _MeshSDF:
         lo, hi = verts.min(0) - margin, verts.max(0) + margin
         wp.init()
         wd = wp.device_from_torch(torch.device(device))
-        wmesh = wp.Mesh(
-            points=wp.array(verts, dtype=wp.vec3, device=wd),
-            indices=wp.array(np.asarray(mesh.faces, dtype=np.int32).ravel(), dtype=wp.int32, device=wd),
-        )
+        wmesh = warp_mesh(mesh, wd)
         grid = wp.empty((resolution,) * 3, dtype=float, device=wd)
         step = (hi - lo) / (resolution - 1)
         wp.launch(

@@ -38,6 +38,7 @@ from torchrl.envs import EnvBase
 
 from forcegrip_rl.layout import ACTION_SIZE, HAND_SIZE, PART_SIZES
 from forcegrip_rl.sim import HandSimulator, SimConfig
+from forcegrip_rl.sim.objects import warp_mesh
 
 __all__ = ["ForceGripEnv"]
 
@@ -89,10 +90,7 @@ class ForceGripEnv(EnvBase):
         self._mesh = None
         mesh = sim_cfg.object.mesh
         if mesh is not None:
-            self._mesh = wp.Mesh(
-                points=wp.array(mesh.vertices, dtype=wp.vec3, device=self.sim.device),
-                indices=wp.array(mesh.faces.ravel(), dtype=wp.int32, device=self.sim.device),
-            )
+            self._mesh = warp_mesh(mesh, self.sim.device)
 
     @property
     def mesh_id(self) -> int:

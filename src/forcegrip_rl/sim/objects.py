@@ -34,6 +34,7 @@ __all__ = [
     "sample_object",
     "support_extent",
     "unit_quat",
+    "warp_mesh",
 ]
 
 OBJECT_TYPES = ("sphere", "box", "cylinder", "mesh")
@@ -157,6 +158,15 @@ def points_hull(points: np.ndarray, name: str = "the points") -> object:
         )
     hull.metadata["forcegrip_points"] = len(points)
     return hull
+
+
+def warp_mesh(mesh, device) -> wp.Mesh:
+    """The ``trimesh.Trimesh`` ``mesh`` as a ``wp.Mesh`` on the Warp ``device`` (float32 vertices, metres),
+    for distance queries; the caller keeps it alive while its ``id`` is in use."""
+    return wp.Mesh(
+        points=wp.array(np.asarray(mesh.vertices, dtype=np.float32), dtype=wp.vec3, device=device),
+        indices=wp.array(np.asarray(mesh.faces, dtype=np.int32).ravel(), dtype=wp.int32, device=device),
+    )
 
 
 def principal_frame_mesh(mesh, convex_hull: bool = False):

@@ -30,7 +30,7 @@ from newton.sensors import SensorContact
 from forcegrip_rl.assets import HandSpec, load_hand_spec
 from forcegrip_rl.sim import kernels, newton_adapter
 from forcegrip_rl.sim.hand import HandConfig, add_hand
-from forcegrip_rl.sim.objects import OBJECT_TYPES, ObjectConfig, add_object, object_sampling
+from forcegrip_rl.sim.objects import OBJECT_TYPES, ObjectConfig, add_object, object_sampling, warp_mesh
 
 __all__ = ["INITIAL_POSES", "ContactOverflowError", "HandSimulator", "PhysicsConfig", "SimConfig", "initial_pose"]
 
@@ -511,10 +511,7 @@ class HandSimulator:
         c.max_steps = 200
         mesh = self.cfg.object.mesh
         if mesh is not None:
-            self._clearance_mesh = wp.Mesh(
-                points=wp.array(np.asarray(mesh.vertices, dtype=np.float32), dtype=wp.vec3, device=wd),
-                indices=wp.array(np.asarray(mesh.faces, dtype=np.int32).ravel(), dtype=wp.int32, device=wd),
-            )
+            self._clearance_mesh = warp_mesh(mesh, wd)
             c.mesh = self._clearance_mesh.id
         return c
 
