@@ -118,7 +118,7 @@ def test_policy_hold_protocols_on_the_shipped_policy():
     assert len(stair["median_abs_error_per_level"]) == 2 and 0.0 <= stair["holding"] <= 1.0
 
 
-PROBE = '''
+PROBE = """
 import json, sys
 import warp as wp
 
@@ -138,7 +138,7 @@ def halve(a: wp.array(dtype=float)):  # the module gains a kernel after its firs
 wp.launch(halve, dim=3, inputs=[a], device="cpu")
 states.append(module.get_module_identifier())
 json.dump({"version": wp.__version__, "states": states}, open(sys.argv[1], "w"))
-'''
+"""
 
 
 def test_gpu_kernel_cache_holds_every_state_a_module_was_loaded_in(tmp_path):
@@ -160,3 +160,32 @@ def test_gpu_kernel_cache_holds_every_state_a_module_was_loaded_in(tmp_path):
             cubin = f"{seen['version']}/{ident}/{ident}.sm90.cubin"
             assert cubin in names and f"{seen['version']}/{ident}/{ident}.meta" in names
             assert tar.extractfile(cubin).read(4) == b"\x7fELF"
+
+
+def test_solver_sweep_counts_every_world_decisions_iterations_on_a_recipes_physics(tmp_path):
+    """The sweep's iteration tail (what a GPU pays: each step runs its slowest world's iterations)
+    counts each world at each timed decision once, and ``--recipe`` replaces the physics."""
+    import json
+
+    import solver_sweep
+
+    assert solver_sweep.hist_quantile([0, 5, 3, 1, 1], 0.5) == 1
+    assert solver_sweep.hist_quantile([0, 5, 3, 1, 1], 0.8) == 2
+    assert solver_sweep.hist_quantile([0, 5, 3, 1, 1], 0.99) == 4
+    out = tmp_path / "sweep.jsonl"
+    argv = ["--device", "cpu", "--worlds", "3", "--decisions", "4", "--burn-in", "2", "--warmup", "1"]
+    recipe = str(Path(__file__).resolve().parents[1] / "recipes" / "c1_stiff.toml")
+    argv += ["--only", "baseline", "--breakdown", "none", "--recipe", recipe, "--out", str(out)]
+    assert solver_sweep.main(argv) == 0
+    rows = [json.loads(line) for line in out.read_text().splitlines()]
+    settings = {r["name"]: r for r in rows if r["mode"] == "setting"}
+    assert set(settings) == {"ref", "baseline"}
+    for r in settings.values():
+        hist = r["niter_hist"]
+        assert len(hist) == r["options"]["iterations"] + 1
+        assert sum(hist) == 3 * 4  # worlds x timed decisions
+        assert max(k for k, c in enumerate(hist) if c) == r["niter_max"]
+        assert r["niter_mean"] <= r["niter_decision_max_mean"] <= r["niter_max"]
+        assert abs(r["niter_mean"] - sum(k * c for k, c in enumerate(hist)) / sum(hist)) < 1e-5
+        assert abs(r["options"]["impratio"] - 10.0) < 1e-4  # recipes/c1_stiff.toml's friction, not the default's 1
+        assert r["recipe"] == recipe
