@@ -328,12 +328,11 @@ class GraspPolicy:
 def record_load(args) -> dict:
     """Run the full env closed loop with :class:`GraspPolicy`; return the simulator's inputs."""
     from forcegrip_rl.envs import EnvConfig, make_env
+    from forcegrip_rl.sim import PhysicsConfig
 
     n, dev = args.worlds, args.device
     total = args.burn_in + args.decisions
     t0 = time.perf_counter()
-    from forcegrip_rl.sim import PhysicsConfig
-
     physics = PhysicsConfig()
     if args.recipe:
         from forcegrip_rl.recipes.config import load_config
