@@ -126,6 +126,8 @@ def full_grid() -> list[Setting]:
         S("ref_repeat", "the reference again: noise floor of the fidelity columns", "ref_repeat", **REF),
         S("baseline", "project defaults (SimConfig): newton, elliptic, it 20, ls 10", "baseline"),
         S("gapfix", "baseline + object contact gap 0.1 m -> rigid_gap", gap_fix=True),
+        S("gapfix_it14", "cap above the tail's p99 (c1_stiff: 11-14), ls 10", gap_fix=True, iterations=14),
+        S("gapfix_it12", "cap near the tail's p99, ls 10", gap_fix=True, iterations=12),
         S("gapfix_it10_ls5", gap_fix=True, iterations=10, ls_iterations=5),
         S("gapfix_it5_ls5", gap_fix=True, iterations=5, ls_iterations=5),
         S("gapfix_it3_ls3", gap_fix=True, iterations=3, ls_iterations=3),
