@@ -328,7 +328,9 @@ class GraspPolicy:
 
 
 def record_load(args) -> dict:
-    """Run the full env closed loop with :class:`GraspPolicy`; return the simulator's inputs."""
+    """Run the full env closed loop with :class:`GraspPolicy`, or with ``args.policy`` (a checkpoint,
+    an exported ONNX file or ``scripted``: ``forcegrip_rl.recipes.sources``; the checkpoint's own env
+    with the sweep's physics and curriculum stage); return the simulator's inputs."""
     from forcegrip_rl.envs import EnvConfig, make_env
     from forcegrip_rl.sim import PhysicsConfig
 
@@ -340,13 +342,25 @@ def record_load(args) -> dict:
         from forcegrip_rl.recipes.config import load_config
 
         physics = load_config(args.recipe).env.sim
-    env_cfg = EnvConfig(curriculum=args.curriculum, sim=dataclasses.replace(physics, on_overflow="warn"))
-    env = make_env(env_cfg, num_envs=n, device=dev, seed=args.seed)
+    physics = dataclasses.replace(physics, on_overflow="warn")
+    if args.policy:
+        from forcegrip_rl.recipes.sources import load_source
+
+        source = load_source(args.policy, torch.device(dev))
+        env = source.make_env({"sim": dataclasses.asdict(physics)}, n, torch.device(dev), args.seed)
+        env_cfg = env.config
+
+        def policy(td):
+            return source(td).get("action")
+
+    else:
+        env_cfg = EnvConfig(curriculum=args.curriculum, sim=physics)
+        env = make_env(env_cfg, num_envs=n, device=dev, seed=args.seed)
+        policy = GraspPolicy(n, env.device, args.seed + 1, env_cfg.f_max)
     if args.epoch is not None:
         env.curriculum.advance(args.epoch)
     else:
         env.curriculum.advance(10**9)  # the curriculum's last stage (P3 factors for every curriculum)
-    policy = GraspPolicy(n, env.device, args.seed + 1, env_cfg.f_max)
     sim = env.base_env.sim
     # warm up (compile, graph capture) outside the recording
     td = env.reset()
@@ -382,7 +396,8 @@ def record_load(args) -> dict:
     info = {
         "mode": "record",
         "worlds": n,
-        "curriculum": args.curriculum,
+        "curriculum": env_cfg.curriculum,
+        "policy": args.policy or "GraspPolicy",
         "stage": env.curriculum.stage,
         "decisions_recorded": total,
         "setup_s": setup_s,
@@ -791,6 +806,12 @@ def main(argv=None) -> int:
     p.add_argument("--epoch", type=int, default=None, help="curriculum epoch (default: its last stage)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--recipe", default=None, help="take the physics (env.sim) from this recipe")
+    p.add_argument(
+        "--policy",
+        default=None,
+        help="drive the recorded load with this checkpoint, .onnx or 'scripted' (its env; --curriculum is then"
+        " the checkpoint's) instead of the sweep's scripted grasp",
+    )
     p.add_argument("--quick", action="store_true", help="small grid (CPU smoke test)")
     p.add_argument("--only", default=None, help="comma-separated setting names to run (ref is added if absent)")
     p.add_argument("--list", action="store_true", help="print the grid and exit")

@@ -3,6 +3,7 @@
 import sys
 from pathlib import Path
 
+import pytest
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
@@ -162,9 +163,12 @@ def test_gpu_kernel_cache_holds_every_state_a_module_was_loaded_in(tmp_path):
             assert tar.extractfile(cubin).read(4) == b"\x7fELF"
 
 
-def test_solver_sweep_counts_every_world_decisions_iterations_on_a_recipes_physics(tmp_path):
+@pytest.mark.parametrize("policy", [None, "policies/c1.pt"])
+def test_solver_sweep_counts_every_world_decisions_iterations_on_a_recipes_physics(tmp_path, policy):
     """The sweep's iteration tail (what a GPU pays: each step runs its slowest world's iterations)
-    counts each world at each timed decision once, and ``--recipe`` replaces the physics."""
+    counts each world at each timed decision once, ``--recipe`` replaces the physics, and ``--policy``
+    records the load with a checkpoint in its own env (the shipped policy's curriculum, C1, not the
+    scripted grasp's C6)."""
     import json
 
     import solver_sweep
@@ -176,8 +180,12 @@ def test_solver_sweep_counts_every_world_decisions_iterations_on_a_recipes_physi
     argv = ["--device", "cpu", "--worlds", "3", "--decisions", "4", "--burn-in", "2", "--warmup", "1"]
     recipe = str(Path(__file__).resolve().parents[1] / "recipes" / "c1_stiff.toml")
     argv += ["--only", "baseline", "--breakdown", "none", "--recipe", recipe, "--out", str(out)]
+    if policy is not None:
+        argv += ["--policy", str(Path(__file__).resolve().parents[1] / policy)]
     assert solver_sweep.main(argv) == 0
     rows = [json.loads(line) for line in out.read_text().splitlines()]
+    (record,) = [r for r in rows if r["mode"] == "record"]
+    assert record["curriculum"] == ("C6" if policy is None else "C1")
     settings = {r["name"]: r for r in rows if r["mode"] == "setting"}
     assert set(settings) == {"ref", "baseline"}
     for r in settings.values():
