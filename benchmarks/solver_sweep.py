@@ -15,7 +15,9 @@ What it does, in one call:
 1. **Record** a realistic load: the full env (curriculum C6 by default: trigger variation, wrist
    motion, partial resets) at N worlds, driven closed-loop by a scripted grasp (each finger closes
    until it touches, then regulates its force to a share of the trigger's target; the thumb
-   opposes), episode counters staggered so truncations are spread like in steady-state training.
+   opposes), or by ``--policy`` (a checkpoint, an ONNX file or ``scripted``, in its own env: a learned
+   grasp grips harder than the script, and the solver's tail lives in gripped objects), episode
+   counters staggered so truncations are spread like in steady-state training.
    The simulator's inputs are recorded (each reset mask with the generator state before it, each
    action, each per-physics-step wrist trajectory), as ``benchmarks/throughput.py --mode all`` does.
 2. **Replay** those inputs on the simulator alone for every setting of a grid (solver iterations,
