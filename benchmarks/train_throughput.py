@@ -8,7 +8,9 @@ then, in the same process, the pieces alone:
 - ``inference``: policy + next-state value on a fixed observation (what collect adds: the critic
   runs once per observation, plus on the few envs reset in between, left out here);
 - ``gae``, ``update``: on the last collected batch.
-Every timing synchronizes the device before and after; GPU memory peak from torch's allocator.
+Every timing synchronizes the device before and after; GPU memory peak from torch's allocator;
+the timed epochs' MuJoCo solver iterations (mean over worlds, and the per-step max over worlds that
+a GPU step pays; ``HandSimulator.pop_solver_stats``). ``--recipe`` takes the physics from a recipe.
 Levers (off by default, each a flag) let a change be measured against the baseline in one call.
 
     python benchmarks/train_throughput.py --worlds 4096 8192 --epochs 3 [--tf32] [--fused-adam] [--bf16] [--compile]
@@ -43,8 +45,9 @@ def timed(device, fn, *args):
 def bench(n: int, args) -> dict:
     from forcegrip_rl.envs import EnvConfig, make_env
     from forcegrip_rl.models import make_agent
-    from forcegrip_rl.recipes.config import ModelConfig, PPOConfig
+    from forcegrip_rl.recipes.config import ModelConfig, PPOConfig, load_config
     from forcegrip_rl.recipes.ppo import collect, make_loss, make_optimizer, normalize_values, update
+    from forcegrip_rl.sim import PhysicsConfig
 
     device = torch.device(args.device)
     if args.tf32:
@@ -72,12 +75,15 @@ def bench(n: int, args) -> dict:
         torch.cuda.reset_peak_memory_stats(device)
     if args.synthetic:
         return bench_update_alone(n, args, agent, loss_module, optimizer, gae, ppo)
-    env = make_env(EnvConfig(curriculum=args.curriculum), n, device, 0)
+    physics = load_config(args.recipe).env.sim if args.recipe else PhysicsConfig()
+    env = make_env(EnvConfig(curriculum=args.curriculum, sim=physics), n, device, 0)
     env.curriculum.advance(0)
     td = env.reset()
     epochs = []
     batch = None
     for e in range(args.epochs + 1):  # the first epoch warms up (compile, graph capture)
+        if e == 1:
+            env.base_env.sim.pop_solver_stats()  # the timed epochs' solver statistics only
         parts = {}
         parts["collect"], (batch, td) = timed(device, collect, env, agent, td, args.rollout)
         parts["normalizer"], _ = timed(device, agent.normalizer.update, batch)
@@ -87,6 +93,7 @@ def bench(n: int, args) -> dict:
         if e > 0:
             epochs.append(parts)
     mean = {k: sum(p[k] for p in epochs) / len(epochs) for k in epochs[0]}
+    solver = env.base_env.sim.pop_solver_stats()
     epoch_s = sum(mean.values())
     steps = n * args.rollout
 
@@ -117,6 +124,7 @@ def bench(n: int, args) -> dict:
         "env_only_s": t_env,
         "inference_only_s": t_inf,
         "env_only_agent_steps_per_s": steps / t_env,
+        **solver,
         "gpu_mem_peak_gib": torch.cuda.max_memory_allocated(device) / 2**30 if device.type == "cuda" else float("nan"),
     }
     if args.profile:
@@ -134,6 +142,7 @@ def row_header(mode: str, n: int, args, agent) -> dict:
         "rollout": args.rollout,
         "update_epochs": args.update_epochs,
         "minibatches": args.minibatches,
+        "recipe": args.recipe,
         "levers": {
             "tf32": args.tf32,
             "fused_adam": args.fused_adam,
@@ -255,6 +264,9 @@ def main(argv=None) -> int:
     p.add_argument("--update-epochs", type=int, default=5)
     p.add_argument("--minibatches", type=int, default=4)
     p.add_argument("--curriculum", default="C1")
+    p.add_argument(
+        "--recipe", default=None, help="take the physics (env.sim) from this recipe, e.g. recipes/c1_stiff.toml"
+    )
     p.add_argument("--tf32", action="store_true", help="TF32 matmuls and convolutions")
     p.add_argument("--fused-adam", action="store_true", help="torch's fused Adam")
     p.add_argument("--bf16", action="store_true", help="bf16 autocast of the loss's forward passes")

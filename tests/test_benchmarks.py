@@ -48,6 +48,8 @@ def test_training_loop_benchmark_accounts_for_its_epoch(tmp_path, capsys):
                 "gvs_channels=(4, 8)",
                 "--profile",
                 "500",
+                "--recipe",
+                str(Path(__file__).resolve().parents[1] / "recipes" / "c1_stiff.toml"),
                 "--out",
                 str(out),
             ]
@@ -55,6 +57,8 @@ def test_training_loop_benchmark_accounts_for_its_epoch(tmp_path, capsys):
         == 0
     )
     row = json.loads(out.read_text().splitlines()[0])
+    assert row["recipe"].endswith("c1_stiff.toml")
+    assert 1 <= row["solver_iters_mean"] <= row["solver_iters_step_max"] <= 20  # the timed epoch's, not NaN
     from forcegrip_rl.models import make_agent
     from forcegrip_rl.recipes.config import ModelConfig
 

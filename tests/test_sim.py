@@ -72,6 +72,26 @@ def test_closing_hand_grip_grows_on_held_object(flexion_mask):
     torch.testing.assert_close(sim.grip_kgf, sim.contact_force.norm(dim=-1).sum(-1) / GRAVITY)
 
 
+def test_solver_stats_average_each_decisions_mean_and_max_over_worlds(flexion_mask):
+    """The per-epoch solver statistics training logs: what a GPU step pays is the max over worlds."""
+    sim = make(3, object=ObjectConfig(**SPHERE), initial_noise_deg=0.0, hold_time=0.2, solver_iterations=6)
+    a = torch.zeros(3, 23)
+    a[:, flexion_mask] = -0.4
+    a[0] = 0.3  # one world opens while the others close on the sphere: the worlds differ
+    sim.pop_solver_stats()
+    means, maxes = [], []
+    for _ in range(20):
+        sim.step(a)
+        it = sim.solver.mjw_data.solver_niter.numpy().astype(float)
+        means.append(it.mean())
+        maxes.append(it.max())
+    stats = sim.pop_solver_stats()
+    assert stats["solver_iters_mean"] == pytest.approx(np.mean(means), rel=1e-5)
+    assert stats["solver_iters_step_max"] == pytest.approx(np.mean(maxes), rel=1e-5)
+    assert stats["solver_iters_mean"] < stats["solver_iters_step_max"] <= 6  # the cap holds
+    assert all(math.isnan(v) for v in sim.pop_solver_stats().values())  # reset by the read
+
+
 def test_limits_hold_under_maximal_actions():
     sim = make(2, object=ObjectConfig(**SPHERE))
     for sign in (1.0, -1.0):

@@ -624,6 +624,7 @@ def _train(
 
             row = {"epoch": epoch + 1, "agent_steps": agent_steps, "phase": curriculum.phase}
             row |= epoch_stats(batch)
+            row |= env.base_env.sim.pop_solver_stats()  # the epoch's solver iterations: mean / per-step max
             row |= losses
             global_steps = batch.numel() * ddp.world_size
             row |= {

@@ -349,6 +349,10 @@ class HandSimulator:
             self._t_overflow = None
         self._contact_counter = wp.to_torch(self.contacts.rigid_contact_count)
         self._max_contacts_seen = torch.zeros((), dtype=torch.int32, device=dev)
+        self._t_niter = wp.to_torch(self.solver.mjw_data.solver_niter)
+        self._niter_acc = torch.zeros(2, dtype=torch.float32, device=dev)
+        """Sums over decisions of the mean and of the max over worlds of the solver's iterations."""
+        self._niter_decisions = 0
         self.overflow_count = 0
         """Worlds (summed over checks) that overflowed a contact/constraint buffer."""
         self.diverged = torch.zeros(n, dtype=torch.bool, device=dev)
@@ -689,6 +693,10 @@ class HandSimulator:
         if self._t_overflow is not None:
             self._overflow_acc |= self._t_overflow
         self._max_contacts_seen = torch.maximum(self._max_contacts_seen, self._contact_counter[0])
+        it = self._t_niter.float()
+        self._niter_acc[0] += it.mean()
+        self._niter_acc[1] += it.max()
+        self._niter_decisions += 1
         jq_now = self._torch_state(self.state_0)[0]
         torch.logical_not(torch.isfinite(jq_now).all(dim=1), out=self.diverged)
         self._diverged_acc |= self.diverged
@@ -731,6 +739,17 @@ class HandSimulator:
                 raise ContactOverflowError(msg)
             warnings.warn(msg, RuntimeWarning, stacklevel=2)
         return worlds
+
+    def pop_solver_stats(self) -> dict[str, float]:
+        """MuJoCo's solver iterations in the last physics step of each decision since the previous
+        call, averaged over those decisions (NaN if none), then reset (host sync): the mean over
+        worlds and the max over worlds. On a GPU every world's step costs the max: MuJoCo Warp
+        iterates while any world is still solving (``SimConfig.solver_iterations`` caps it)."""
+        d = self._niter_decisions
+        mean, step_max = (self._niter_acc / d).tolist() if d else (float("nan"), float("nan"))
+        self._niter_acc.zero_()
+        self._niter_decisions = 0
+        return {"solver_iters_mean": mean, "solver_iters_step_max": step_max}
 
     @property
     def max_contacts_seen(self) -> int:
