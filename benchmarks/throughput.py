@@ -12,6 +12,9 @@ so contacts are real. Three loops, one JSON line each:
   released, ejected and freshly reset objects). env / replay is the cost of everything the env adds
   on top of the physics.
 
+Every row has the timed decisions' MuJoCo solver iterations (``solver_iters_mean`` over worlds and
+``solver_iters_step_max``, the max over worlds that a GPU step pays; ``HandSimulator.pop_solver_stats``).
+
     python benchmarks/throughput.py --mode sim --worlds 1024 4096 8192 16384 --decisions 300
     python benchmarks/throughput.py --mode all --worlds 8192 --decisions 180
 """
@@ -48,6 +51,7 @@ def bench_sim(n: int, decisions: int, device: str, warmup: int, physics=None) ->
         sim.step(action)
     sync(device)
     t_setup = time.perf_counter() - t0
+    sim.pop_solver_stats()  # the timed decisions' solver iterations only
     t0 = time.perf_counter()
     for i in range(decisions):
         if i % 90 == 0:
@@ -68,6 +72,7 @@ def bench_sim(n: int, decisions: int, device: str, warmup: int, physics=None) ->
         "overflow_worlds": overflow,
         "mean_grip_kgf": float(sim.grip_kgf.mean()),
         "gpu_mem_gib": mem0 - free_mem(device),
+        **sim.pop_solver_stats(),
     }
 
 
@@ -106,6 +111,7 @@ def bench_env(n: int, decisions: int, device: str, warmup: int, recording: dict 
     sync(device)
     t_setup = time.perf_counter() - t0
     recorder = SimInputRecorder(env.base_env.sim) if recording is not None else None
+    env.base_env.sim.pop_solver_stats()
     t0 = time.perf_counter()
     finished = torch.zeros((), device=env.device)
     for i in range(decisions):
@@ -130,6 +136,7 @@ def bench_env(n: int, decisions: int, device: str, warmup: int, recording: dict 
         "mean_reward": float(out["next", "reward"].mean()),
         "gpu_mem_gib": mem0 - free_mem(device),
         "episode_ends_per_decision": float(finished) / decisions,
+        **env.base_env.sim.pop_solver_stats(),
     }
 
 
@@ -147,6 +154,7 @@ def bench_replay(n: int, decisions: int, device: str, warmup: int, recording: di
     sync(device)
     t_setup = time.perf_counter() - t0
     steps = 0
+    sim.pop_solver_stats()
     t0 = time.perf_counter()
     for kind, x, extra in calls:
         if kind == "reset":
@@ -173,6 +181,7 @@ def bench_replay(n: int, decisions: int, device: str, warmup: int, recording: di
         "gpu_mem_gib": mem0 - free_mem(device),
         # how closely the replay reproduced the env's physics (0 on the CPU; GPU atomics may reorder)
         "final_dof_pos_max_diff_rad": float((sim.dof_pos - recording["final_dof_pos"]).abs().max()),
+        **sim.pop_solver_stats(),
     }
 
 

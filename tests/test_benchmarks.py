@@ -21,6 +21,9 @@ def test_replay_reproduces_the_env_physics():
     replay = throughput.bench_replay(3, 12, "cpu", warmup=2, recording=recording)
     assert replay["final_dof_pos_max_diff_rad"] == 0.0
     assert env["worlds"] == replay["worlds"] == 3
+    # the same physics, so the same solver iterations (the timed decisions' alone)
+    assert env["solver_iters_step_max"] == replay["solver_iters_step_max"] >= 1
+    assert env["solver_iters_mean"] == replay["solver_iters_mean"]
 
 
 def test_training_loop_benchmark_accounts_for_its_epoch(tmp_path, capsys):
