@@ -215,6 +215,23 @@ def test_live_viewer_object_menu_rebuilds_the_world(live):
     assert int(sim.object_type[0]) == 2 and torch.allclose(sim.object_size[0], torch.tensor(CAN_SIZE))
 
 
+def test_paused_live_viewer_still_builds_the_object_asked_for():
+    """A paused viewer (no decisions) applies the page's requests: the new object's world is built."""
+    from forcegrip_rl.viz.live import LiveViewer, ViewConfig
+
+    viewer = LiveViewer(ScriptedSource(), ViewConfig(port=0, obj="box", paused=True, seed=1))
+    thread = threading.Thread(target=viewer.run, daemon=True)
+    thread.start()
+    try:
+        viewer.set_object("can")
+        _wait(lambda: viewer.obj == "can", 120, "the can world while paused")
+        assert viewer.decisions == 0 and int(viewer.sim.object_type[0]) == 2
+    finally:
+        viewer.stop()
+        thread.join(timeout=30)
+        viewer.close()
+
+
 def test_live_viewer_api_trigger_is_seen_at_the_next_decision(live):
     v = live.viewer
     v.stop()

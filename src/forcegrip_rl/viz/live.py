@@ -387,8 +387,9 @@ class LiveViewer:
                     self.decision_rate = rate if not self.decision_rate else 0.97 * self.decision_rate + 0.03 * rate
                 last = t0
                 self.step()
-            else:
+            else:  # paused: a new object or episode asked for in the page still takes effect
                 last = None
+                self._apply_requests()
             self._draw()
             if period:  # a decision every period on average; a late one is not caught up on
                 deadline = max(deadline + period, time.perf_counter() - period)
