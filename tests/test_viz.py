@@ -262,7 +262,7 @@ def test_live_viewer_api_trigger_is_seen_at_the_next_decision(live):
     v.set_trigger(0.7)
     v.set_wrist_motion(True)
     moved, steps = [], []
-    for _ in range(120):
+    for _ in range(360):  # four episodes or more: the motion is a random draw (how far it goes varies)
         v.step()
         wrist = v.sim.wrist_pos_w[0].double()
         steps.append(int(v.observation["step_count"].reshape(-1)[0]))
