@@ -531,7 +531,7 @@ def replay(sim, calls: list, args, on_step=None, timed: bool = True) -> dict:
     def z():
         return torch.zeros((), device=tdev)
 
-    acc = {k: z() for k in ("niter_sum", "niter_max", "dmax_sum", "at_limit", "nefc_sum", "nefc_max", "contacts_sum")}
+    acc = {k: z() for k in ("dmax_sum", "nefc_sum", "nefc_max", "contacts_sum")}
     limit = int(sim.solver.mjw_model.opt.iterations)
     hist = torch.zeros(limit + 1, dtype=torch.int64, device=tdev)
     d = 0
@@ -551,12 +551,8 @@ def replay(sim, calls: list, args, on_step=None, timed: bool = True) -> dict:
         drift[d] = (sim.object_pos - sim.object_spawn_pos).norm(dim=-1)
         held[d] = sim.held
         if d >= args.burn_in:
-            it = niter.float()
-            acc["niter_sum"] += it.mean()
-            torch.maximum(acc["niter_max"], it.max(), out=acc["niter_max"])
-            acc["dmax_sum"] += it.max()
+            acc["dmax_sum"] += niter.max()
             hist += torch.bincount(niter.long().clamp(0, limit), minlength=limit + 1)
-            acc["at_limit"] += (niter >= limit).float().mean()
             ne = nefc.float()
             acc["nefc_sum"] += ne.mean()
             torch.maximum(acc["nefc_max"], ne.max(), out=acc["nefc_max"])
@@ -575,11 +571,12 @@ def replay(sim, calls: list, args, on_step=None, timed: bool = True) -> dict:
         "drift": drift,
         "held": held,
         "dof_pos": sim.dof_pos.clone(),
-        "niter_mean": float(acc["niter_sum"]) / w,
-        "niter_max": float(acc["niter_max"]),
+        # mean, max and the share at the limit from the histogram (every timed world-step once)
+        "niter_mean": float((hist * torch.arange(limit + 1, device=tdev)).sum()) / max(int(hist.sum()), 1),
+        "niter_max": float(hist.nonzero().max()) if hist.any() else 0.0,
         "niter_decision_max_mean": float(acc["dmax_sum"]) / w,
         "niter_hist": hist.tolist(),
-        "frac_worlds_at_iter_limit": float(acc["at_limit"]) / w,
+        "frac_worlds_at_iter_limit": float(hist[limit]) / max(int(hist.sum()), 1),
         "nefc_mean": float(acc["nefc_sum"]) / w,
         "nefc_max": float(acc["nefc_max"]),
         "contacts_per_world_mean": float(acc["contacts_sum"]) / w,
