@@ -531,7 +531,7 @@ def replay(sim, calls: list, args, on_step=None, timed: bool = True) -> dict:
     def z():
         return torch.zeros((), device=tdev)
 
-    acc = {k: z() for k in ("dmax_sum", "nefc_sum", "nefc_max", "contacts_sum")}
+    acc = {k: z() for k in ("nefc_sum", "nefc_max", "contacts_sum")}
     limit = int(sim.solver.mjw_model.opt.iterations)
     hist = torch.zeros(limit + 1, dtype=torch.int64, device=tdev)
     d = 0
@@ -541,9 +541,11 @@ def replay(sim, calls: list, args, on_step=None, timed: bool = True) -> dict:
             sim.generator.set_state(extra)
             sim.reset(x)
             continue
-        if d == args.burn_in and timed:
-            sync(dev)
-            t0 = time.perf_counter()
+        if d == args.burn_in:
+            sim.pop_solver_stats()  # the window's decisions only
+            if timed:
+                sync(dev)
+                t0 = time.perf_counter()
         for k, v in extra.items():
             sim.wrist_traj[k].copy_(v)
         sim.step(x)
@@ -551,7 +553,6 @@ def replay(sim, calls: list, args, on_step=None, timed: bool = True) -> dict:
         drift[d] = (sim.object_pos - sim.object_spawn_pos).norm(dim=-1)
         held[d] = sim.held
         if d >= args.burn_in:
-            acc["dmax_sum"] += niter.max()
             hist += torch.bincount(niter.long().clamp(0, limit), minlength=limit + 1)
             ne = nefc.float()
             acc["nefc_sum"] += ne.mean()
@@ -574,7 +575,7 @@ def replay(sim, calls: list, args, on_step=None, timed: bool = True) -> dict:
         # mean, max and the share at the limit from the histogram (every timed world-step once)
         "niter_mean": float((hist * torch.arange(limit + 1, device=tdev)).sum()) / max(int(hist.sum()), 1),
         "niter_max": float(hist.nonzero().max()) if hist.any() else 0.0,
-        "niter_decision_max_mean": float(acc["dmax_sum"]) / w,
+        "niter_decision_max_mean": sim.pop_solver_stats()["solver_iters_step_max"],
         "niter_hist": hist.tolist(),
         "frac_worlds_at_iter_limit": float(hist[limit]) / max(int(hist.sum()), 1),
         "nefc_mean": float(acc["nefc_sum"]) / w,
