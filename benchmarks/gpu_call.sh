@@ -1,0 +1,67 @@
+#!/usr/bin/env bash
+# One device call of the GPU plan (benchmarks/chains/README.md), its stages in order of value, each
+# given what is left of the call's time, everything it writes gathered so that it comes back through
+# the device tool's 8-file limit.
+#   first: the whole training loop at 8192 envs on recipes/c1_stiff.toml (train_throughput.py: the
+#          split, memory, the solver's iteration tail; it also compiles the kernels the slice needs),
+#          then a slice of the chain on that recipe (gpu_train_slice.sh) with its evaluation: the chain's
+#          first, or the next after the pieces committed in benchmarks/chains/c1_stiff.
+#   next:  (a later call on the same warm machine) the update levers on a synthetic rollout
+#          (gpu_update_levers.sh, SYNTH=1), then the chain's next slice, resumed from /tmp/runs.
+# Before `first`: `. .device/p2/gpu-env.sh`, the Warp cache unpacked into $WARP_CACHE_PATH. Before
+# `next`: `export PYTHONPATH=/tmp/gpu-site:$PWD/src WARP_CACHE_PATH=/tmp/wc`.
+# CALL_S (default 570): the seconds this call may use, under the tool's 600 s limit. EVAL_S (default
+# 150): kept for the slice's evaluation. What comes back in $OUT: the checkpoint pieces
+# (epoch_*.pt.part.*), the Warp cache (first only), and results.tar (log.csv, train.txt, eval/,
+# the benchmark lines, call.txt: each stage's seconds and the count of compiled kernels).
+# WORLDS (default 8192: the benchmarks' N) and SLICE_EXTRA (more --set overrides for the slice) serve
+# a small CPU trial of this script.
+#   bash benchmarks/gpu_call.sh first|next
+set -uo pipefail
+stage=${1:-}
+case $stage in first | next) ;; *) echo "gpu_call: the stage is 'first' or 'next', got '$stage'" >&2; exit 2 ;; esac
+out=${OUT:-gpu_out}
+mkdir -p "$out"
+call_s=${CALL_S:-570}
+eval_s=${EVAL_S:-150}
+worlds=${WORLDS:-8192}
+recipe=recipes/c1_stiff.toml
+run=/tmp/runs/c1_stiff
+t0=$(date +%s)
+left() { echo $((call_s - ($(date +%s) - t0))); }
+cubins() { find "${WARP_CACHE_PATH:-/nonexistent}" -name '*.cubin' 2>/dev/null | wc -l; }
+note() { echo "$*" | tee -a "$out/call.txt"; }
+note "gpu_call $stage: $(date -u +%FT%TZ), commit $(git rev-parse --short HEAD 2>/dev/null), $(nvidia-smi -L 2>/dev/null | head -1)"
+if [ "$stage" = first ]; then
+  n0=$(cubins)
+  s=$(date +%s)
+  timeout 220 python benchmarks/train_throughput.py --worlds "$worlds" --epochs 2 --tf32 --fused-adam \
+    --recipe "$recipe" --out "$out/train_throughput.jsonl" 2>&1 | grep -v '^Module' | tail -4
+  rc=${PIPESTATUS[0]}
+  note "train_throughput: rc $rc, $(($(date +%s) - s)) s, cubins $n0 -> $(cubins)"
+else
+  s=$(date +%s)
+  SYNTH=1 timeout 200 bash benchmarks/gpu_update_levers.sh "$worlds" base im2col im2colbf16 cl3d | tail -3
+  rc=${PIPESTATUS[0]}
+  note "update levers: rc $rc, $(($(date +%s) - s)) s"
+fi
+train_s=$(($(left) - eval_s))
+if [ "$train_s" -ge 60 ]; then
+  s=$(date +%s)
+  [ "$stage" = first ] && keep=1 || keep=
+  # the chain's committed pieces (a later session on a fresh machine) continue it; none: a new chain
+  chain=$PWD/benchmarks/chains/c1_stiff
+  ls "$chain"/epoch_*.pt.part.* >/dev/null 2>&1 && ckpt_in=$chain || ckpt_in=
+  CKPT_IN=$ckpt_in RECIPE=$recipe KEEP_CACHE=$keep EVAL_EPISODES=${EVAL_EPISODES:-2048} \
+    EXTRA="--set env.schedule=[200,100] --set run.epochs=600 ${SLICE_EXTRA:-}" bash benchmarks/gpu_train_slice.sh "$train_s" "$run" | tail -3
+  note "slice ($train_s s of training asked): $(($(date +%s) - s)) s, cubins $(cubins)"
+else
+  note "slice: skipped, $train_s s left for training"
+fi
+# one file for everything small, so that the pieces and the cache come back beside it
+small=$(cd "$out" && find . -type f ! -name '*.pt.part.*' ! -name 'warp_cache.tar.xz' ! -name results.tar)
+if [ -n "$small" ]; then
+  # shellcheck disable=SC2086  # one relative path per word, none with spaces
+  (cd "$out" && tar -cf results.tar $small && rm -f $small && find . -type d -empty -delete)
+fi
+ls -la "$out"
