@@ -62,6 +62,19 @@ def test_deterministic_action_is_tanh_of_mean():
     torch.testing.assert_close(a1["action"], a1["loc"].tanh())
 
 
+def test_stored_log_prob_is_the_one_the_loss_recomputes_even_where_tanh_saturates():
+    """Collection stores ``action_log_prob``; ClipPPOLoss recomputes it from the stored action
+    (``dist.log_prob(action)``). With a wide scale many draws pass tanh's float32 clamp
+    (|pre-tanh| > 7.25); the two must still agree, or the PPO ratio is off at zero parameter change."""
+    agent = make_agent(ModelConfig(**{**SMALL.__dict__, "init_log_std": 1.5}))
+    with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
+        td = agent.policy(fake_obs(256))
+        saturated = (td["action"].abs() > 1 - 1e-5).float().mean()
+        recomputed = agent.actor.get_dist(td).log_prob(td["action"])
+    assert saturated > 0.01  # the case in question occurs
+    torch.testing.assert_close(recomputed, td["action_log_prob"], rtol=1e-5, atol=1e-4)
+
+
 def test_default_parameter_counts():
     agent = make_agent()
     counts = parameter_counts(agent)
@@ -116,7 +129,35 @@ def test_running_mean_std_matches_batch_statistics():
         rms.update(chunk)
     torch.testing.assert_close(rms.mean, x.mean(0))
     torch.testing.assert_close(rms.var, x.var(0, unbiased=False))
-    assert rms.count.item() == 1000
+    assert (rms.count == 1000).all()
+
+
+def test_a_feature_constant_so_far_restarts_its_statistics_when_it_first_varies():
+    """A wrist-rigid link's velocity is 0 while the curriculum holds the wrist still; once the wrist
+    moves its scale comes from the samples that vary, not pooled with the constant ones before."""
+    g = torch.Generator().manual_seed(0)
+    rms = RunningMeanStd(2)
+    for _ in range(50):
+        x = torch.randn(200, 2, dtype=torch.float64, generator=g)
+        x[:, 1] = 0.0  # never varied yet
+        rms.update(x)
+    assert rms.std()[1] == 1.0  # only centred: a value off the constant is not blown up to the clip
+    assert rms.normalize(torch.tensor([[0.0, 0.17]], dtype=torch.float64), clip=5.0)[0, 1] == pytest.approx(0.17)
+    moving = torch.randn(200, 2, dtype=torch.float64, generator=g) * torch.tensor([1.0, 0.1])
+    rms.update(moving)
+    torch.testing.assert_close(rms.std()[1], moving[:, 1].std(unbiased=False), rtol=1e-3, atol=0.0)
+    assert rms.count[1] == 200 and rms.count[0] == 51 * 200  # the varying feature keeps its history
+    rms.update(moving)
+    assert rms.count[1] == 400  # restarted once
+
+
+def test_normalizer_loads_statistics_saved_with_one_count_for_all_features():
+    """Checkpoints written before the per-feature counts (the shipped policy's) still load."""
+    rms = RunningMeanStd(3)
+    old = {"mean": torch.ones(3, dtype=torch.float64), "var": torch.full((3,), 4.0, dtype=torch.float64)}
+    rms.load_state_dict({**old, "count": torch.tensor(7.0, dtype=torch.float64)})
+    assert rms.count.shape == (3,) and (rms.count == 7.0).all()
+    torch.testing.assert_close(rms.std(), torch.full((3,), 2.0, dtype=torch.float64), rtol=1e-6, atol=0.0)
 
 
 def test_normalizer_state_travels_in_state_dict():

@@ -10,7 +10,8 @@ The normalizer writes separate keys, so a rollout stores the normalized inputs t
 the PPO loss replays exactly those, whenever the running statistics are updated. Actor and critic
 have the same architecture (:class:`~forcegrip_rl.models.encoders.ObservationEncoder` + MLP
 trunk) and separate weights. Actions are 23 values in [-1, 1] (fraction of the +-5 deg per-decision
-PD-target change), drawn from a TanhNormal with a state-independent scale.
+PD-target change), drawn from a TanhNormal with a state-independent scale (scored at the action:
+:class:`ActionScoredTanhNormal`).
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ __all__ = [
     "NET_IN_KEYS",
     "NORMALIZED_KEYS",
     "OBS_KEYS",
+    "ActionScoredTanhNormal",
     "ForceGripAgent",
     "ModelConfig",
     "ObsNormalizer",
@@ -43,6 +45,28 @@ __all__ = [
     "make_agent",
     "parameter_counts",
 ]
+
+
+class ActionScoredTanhNormal(TanhNormal):
+    """TanhNormal whose draws are scored as the PPO loss scores them: at the action.
+
+    TorchRL's ``TanhNormal.(r)sample_and_log_prob`` scores the exact pre-tanh draw, while
+    ``ClipPPOLoss`` recomputes the log-probability from the stored action (``log_prob(action)``,
+    through atanh). Once tanh saturates (a pre-tanh value past about 7.25, where float32 rounds the
+    action to the clamp 1 - 1e-6) the two disagree by up to tens of nats, so the PPO ratio is wrong
+    at zero parameter change: spurious clipping, an inflated KL, an adaptive learning rate driven to
+    its floor. Scoring the action on both sides keeps the ratio exact (the density is then the one
+    at the clamp for saturated draws, the same for old and new parameters).
+    """
+
+    def rsample_and_log_prob(self, sample_shape=()):
+        sample = self.rsample(sample_shape)
+        return sample, self.log_prob(sample)
+
+    def sample_and_log_prob(self, sample_shape=()):
+        sample = self.sample(sample_shape)
+        return sample, self.log_prob(sample)
+
 
 ACTION_DIM = ACTION_SIZE
 """Actions per decision (``forcegrip_rl.layout.ACTION_SIZE``)."""
@@ -123,16 +147,29 @@ class ModelConfig:
 class RunningMeanStd(nn.Module):
     """Running mean and variance of a feature vector (Chan et al. parallel update), float64 buffers.
 
-    ``eps`` is added to the variance before the square root: features that have not varied yet get
-    std = 1e-3 (raw units) instead of a division by zero.
+    Each feature's statistics cover the samples since it first varied. A feature whose variance is
+    still below ``unvaried_var`` (constant so far, as a wrist-rigid link's velocity is while the
+    curriculum holds the wrist still) is only centred (std 1), and it restarts from the first batch in
+    which it varies. Pooled with every constant sample before (some 10^7 by the time the wrist starts
+    to move), that batch would leave the std near 0 and the normalized values at the clip for tens of
+    epochs. ``eps`` is added to the variance before the square root.
     """
 
-    def __init__(self, size: int, eps: float = 1e-6):
+    def __init__(self, size: int, eps: float = 1e-6, unvaried_var: float = 1e-12):
         super().__init__()
         self.eps = eps
+        self.unvaried_var = unvaried_var
         self.register_buffer("mean", torch.zeros(size, dtype=torch.float64))
         self.register_buffer("var", torch.ones(size, dtype=torch.float64))
-        self.register_buffer("count", torch.zeros((), dtype=torch.float64))
+        self.register_buffer("count", torch.zeros(size, dtype=torch.float64))
+        """Samples each feature's statistics cover (per feature: see the class docstring)."""
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        # checkpoints before 2026-12-21 hold one count for all features
+        key = prefix + "count"
+        if key in state_dict and state_dict[key].dim() == 0:
+            state_dict[key] = state_dict[key].expand(self.mean.shape).clone()
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     @torch.no_grad()
     def update(self, x: torch.Tensor, reduce=None) -> None:
@@ -150,16 +187,21 @@ class RunningMeanStd(nn.Module):
             return
         batch_mean = moments[1 : 1 + size] / n
         batch_var = (moments[1 + size :] / n - batch_mean.square()).clamp_min(0.0)
-        total = self.count + n
+        restart = (self.var < self.unvaried_var) & (batch_var >= self.unvaried_var)
+        old = torch.where(restart, 0.0, self.count)
+        total = old + n
         delta = batch_mean - self.mean
-        m2 = self.var * self.count + batch_var * n + delta.square() * self.count * n / total
+        m2 = self.var * old + batch_var * n + delta.square() * old * n / total
         self.mean.add_(delta * n / total)
         self.var.copy_(m2 / total)
         self.count.copy_(total)
 
+    def std(self) -> torch.Tensor:
+        """Per-feature scale (float64): sqrt(var + eps), 1 where the feature has not varied yet."""
+        return torch.where(self.var < self.unvaried_var, 1.0, (self.var + self.eps).sqrt())
+
     def normalize(self, x: torch.Tensor, clip: float) -> torch.Tensor:
-        std = (self.var + self.eps).sqrt()
-        return ((x - self.mean.to(x.dtype)) / std.to(x.dtype)).clamp(-clip, clip)
+        return ((x - self.mean.to(x.dtype)) / self.std().to(x.dtype)).clamp(-clip, clip)
 
 
 class ObsNormalizer(TensorDictModuleBase):
@@ -205,7 +247,7 @@ class ValueNormalizer(nn.Module):
         self.stats.update(value_target, reduce)
 
     def _std(self, x: torch.Tensor) -> torch.Tensor:
-        return (self.stats.var + self.stats.eps).sqrt().to(x.dtype)
+        return self.stats.std().to(x.dtype)
 
     def normalize(self, x: torch.Tensor) -> torch.Tensor:
         return (x - self.stats.mean.to(x.dtype)) / self._std(x)
@@ -296,7 +338,7 @@ class ForceGripAgent(nn.Module):
             TensorDictModule(PolicyNet(cfg, sizes), in_keys=NET_IN_KEYS, out_keys=["loc", "scale"]),
             in_keys=["loc", "scale"],
             spec=Composite(action=Bounded(-1.0, 1.0, (ACTION_DIM,))),
-            distribution_class=TanhNormal,
+            distribution_class=ActionScoredTanhNormal,
             distribution_kwargs={"low": -1.0, "high": 1.0, "tanh_loc": False},
             return_log_prob=True,
         )
