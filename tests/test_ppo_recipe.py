@@ -154,7 +154,12 @@ def test_evaluate_cli_writes_table_and_can_squeeze(tmp_path):
     assert evaluate_main(["--checkpoint", str(run_dir), "--episodes", "3", "--device", "cpu", "--out", str(out)]) == 0
     table = json.loads((out / "table2_epoch000002.json").read_text())
     assert table["episodes"] == 3 and 0.0 <= table["esr"] <= 1.0 and table["label"] == "C1"
+    # Table 2 is the whole task (the curriculum's last stage), not the phase the run stopped in (P2)
+    assert table["stage"] == "P3" and "P3" in (out / "table2_epoch000002.md").read_text()
     assert (out / "table2_epoch000002.md").read_text().startswith("| metric |")
+    argv = ["--checkpoint", str(run_dir), "--episodes", "1", "--device", "cpu", "--out", str(out / "trained")]
+    assert evaluate_main([*argv, "--phase", "trained"]) == 0
+    assert json.loads((out / "trained" / "table2_epoch000002.json").read_text())["stage"] == "P2"
     assert (
         evaluate_main(
             [
@@ -177,6 +182,9 @@ def test_evaluate_cli_writes_table_and_can_squeeze(tmp_path):
     )
     squeeze = json.loads((out / "can_squeeze_epoch000002.json").read_text())
     assert squeeze["env_overrides"]["object_shape"] == "can" and squeeze["points"] <= 3
+    assert squeeze["env_overrides"]["wrist_motion"] is False  # a user holding the can: no P3 shaking
+    assert squeeze["episodes"] == 3 and len(squeeze["dropped_per_level"]) == 3
+    assert squeeze["points"] <= squeeze["episodes"] and sum(squeeze["dropped_per_level"]) <= 3
     assert (out / "can_squeeze_epoch000002.png").is_file()
 
 

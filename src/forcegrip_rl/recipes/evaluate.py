@@ -6,15 +6,19 @@
 Table 2 mode rolls out the deterministic policy (``--stochastic`` samples instead) from a reset of
 every env, keeps the first ``ceil(K / N)`` (or one fewer) finished episodes of each env so that
 exactly K episodes count, and writes ESR / PR / FR as JSON and a markdown table next to the
-paper's numbers. The env runs in the curriculum phase of the checkpoint's last trained epoch;
-``--set env.key=value`` changes any ``EnvConfig`` field.
+paper's numbers. The env runs in the curriculum's last stage (``--phase final``, the default: the
+whole task, trigger variation and wrist motion, as the paper's Table 2), whatever epoch the
+checkpoint reached; ``--phase trained`` runs the phase of the checkpoint's last trained epoch
+instead (a run's progress in its own phase). ``--set env.key=value`` changes any ``EnvConfig`` field.
 
 Can-squeeze mode builds the env with two extra ``EnvConfig`` fields the env provides for it:
 ``object_shape = "can"`` (a fixed beverage-can-sized cylinder) and ``trigger_levels = [u0, u1,
 ...]`` (env i holds the trigger constant at ``trigger_levels[i % len]`` for whole episodes). One
 env per level runs K episodes; each episode, after ``--settle-steps`` decisions, gives one point
 (mean trigger, mean measured grip force); the result is Pearson r (paper: 0.884), a JSON file and
-a scatter PNG.
+a scatter PNG. The wrist is still (a user holding the can; ``--set env.wrist_motion=true`` shakes it
+as P3 does), and the JSON counts the episodes that dropped the can at each level (those that end
+before the settling decisions give no point).
 """
 
 from __future__ import annotations
@@ -32,13 +36,20 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from tqdm import tqdm
 
 from forcegrip_rl.envs import EnvConfig, ForceGripTransformedEnv
-from forcegrip_rl.eval.metrics import PAPER_CAN_SQUEEZE_R, PAPER_TABLE2, can_squeeze_points, pearson_r, table2_metrics
+from forcegrip_rl.eval.metrics import (
+    PAPER_CAN_SQUEEZE_R,
+    PAPER_TABLE2,
+    can_squeeze_points,
+    finished_mask,
+    pearson_r,
+    table2_metrics,
+)
 from forcegrip_rl.eval.plots import can_squeeze_figure
 from forcegrip_rl.models import ForceGripAgent
 from forcegrip_rl.recipes.cli import add_verbose, int_at_least
 from forcegrip_rl.recipes.config import ConfigError, merged_tables, parse_overrides, resolve_device
 from forcegrip_rl.recipes.sources import OBJECTS, object_overrides
-from forcegrip_rl.recipes.trained import checkpoint_env, env_config, load_agent, paper_label
+from forcegrip_rl.recipes.trained import PHASES, checkpoint_env, env_config, load_agent, paper_label
 from forcegrip_rl.runs import (
     RunError,
     atomic_write,
@@ -124,11 +135,14 @@ def evaluate(
     seed: int = 12345,
     deterministic: bool = True,
     env_overrides: Mapping[str, Any] | None = None,
+    phase: str = "final",
     progress: bool = False,
     video: Path | None = None,
     keyframes: int = 0,
 ) -> dict[str, Any]:
-    """Table 2 metrics (ESR in [0, 1], PR, FR) of a checkpoint over exactly ``episodes`` episodes.
+    """Table 2 metrics (ESR in [0, 1], PR, FR) of a checkpoint over exactly ``episodes`` episodes,
+    in the curriculum ``phase`` (:func:`~forcegrip_rl.recipes.trained.checkpoint_env`: ``"final"``,
+    the whole task, or ``"trained"``).
 
     ``num_envs`` defaults to ``min(episodes, env.num_envs of the training run)``. ``video``
     (``.gif`` / ``.mp4``) and ``keyframes`` (PNGs ``<video stem>_frameNNNN.png``) render env 0's
@@ -145,7 +159,8 @@ def evaluate(
     # The first (episodes mod n) envs contribute per_env episodes, the others one fewer: exactly K.
     quota = torch.full((n, 1), per_env, device=dev)
     quota[episodes - (per_env - 1) * n :] = per_env - 1
-    env = checkpoint_env(cfg, ckpt, n, dev, seed, env_overrides or {})
+    env = checkpoint_env(cfg, ckpt, n, dev, seed, env_overrides or {}, phase)
+    stage = env.curriculum.stage
     recorder = _recorder(env, video, keyframes)
     data = rollout(env, agent, per_env, env.config.episode_length, deterministic, progress, recorder)["next"]
     rendered = recorder.close() if recorder is not None else []
@@ -160,6 +175,8 @@ def evaluate(
         "label": label,
         **metrics,
         "paper": PAPER_TABLE2.get(label),
+        "phase": phase,
+        "stage": stage,
         "deterministic": deterministic,
         "num_envs": n,
         "seed": seed,
@@ -171,7 +188,7 @@ def evaluate(
 def markdown_table(result: Mapping[str, Any]) -> str:
     """ESR (%), PR, FR of :func:`evaluate`'s result beside the paper's Table 2 column."""
     paper = result.get("paper") or {}
-    ours = f"this run (epoch {result['epoch']}, {result['episodes']} episodes)"
+    ours = f"this run (epoch {result['epoch']}, {result['episodes']} episodes, {result['stage']})"
     lines = [f"| metric | {ours} | paper {result['label']} |", "|---|---|---|"]
     for key, name, fmt, factor in (
         ("esr", "ESR (%)", ".2f", 100.0),
@@ -204,7 +221,12 @@ def can_squeeze(
     dev = resolve_device(device)
     cfg, agent = load_agent(ckpt, dev)
     torch.manual_seed(seed)
-    overrides = {"object_shape": "can", "trigger_levels": [float(u) for u in levels], **(env_overrides or {})}
+    overrides = {
+        "object_shape": "can",
+        "trigger_levels": [float(u) for u in levels],
+        "wrist_motion": False,
+        **(env_overrides or {}),
+    }
     length = env_config(cfg.env, overrides).episode_length
     if episodes < 1 or not 0 <= settle_steps < length:
         raise ConfigError(
@@ -219,12 +241,18 @@ def can_squeeze(
     u, grip = can_squeeze_points(
         data["stats", "trigger"], data["stats", "grip_kgf"], data["done"], settle_steps, episodes
     )
+    done = data["done"].reshape(len(levels), -1)
+    counted_ends = done & finished_mask(done, episodes)
+    dropped = (counted_ends & data["terminated"].reshape(len(levels), -1)).sum(1)
     return {
         "checkpoint": ckpt["path"],
         "epoch": ckpt["epoch"],
         "pearson_r": pearson_r(u, grip) if len(u) >= 2 else math.nan,
         "paper_r": PAPER_CAN_SQUEEZE_R["ForceGrip"],
         "points": len(u),
+        "episodes": int(counted_ends.sum()),
+        "dropped_per_level": dropped.tolist(),
+        "levels": [float(v) for v in levels],
         "trigger": u.tolist(),
         "grip_kgf": grip.tolist(),
         "settle_steps": settle_steps,
@@ -275,6 +303,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         help=f"Table 2 mode: the object of every episode, {', '.join(OBJECTS)} or a mesh file (.obj, .stl, .ply, "
         "...; metres) instead of the training run's objects",
     )
+    parser.add_argument(
+        "--phase",
+        choices=PHASES,
+        default="final",
+        help="Table 2 mode: the curriculum's last stage, the whole task (final, default) or the phase of "
+        "the checkpoint's last trained epoch (trained)",
+    )
     parser.add_argument("--can-squeeze", action="store_true", help="run the can-squeeze study instead of Table 2")
     parser.add_argument(
         "--levels", type=int_at_least(2), default=11, help="can squeeze: trigger levels, evenly spaced in [0, 1]"
@@ -321,7 +356,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 args.checkpoint, args.episodes, levels=levels, settle_steps=args.settle_steps, **common
             )
         else:
-            result = evaluate(args.checkpoint, args.episodes, num_envs=args.num_envs, **common)
+            result = evaluate(args.checkpoint, args.episodes, num_envs=args.num_envs, phase=args.phase, **common)
         stem = f"{mode}_epoch{result['epoch']:06d}"
         js = write_json(out / f"{stem}.json", result)
         if args.can_squeeze:
@@ -332,7 +367,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 r=result["pearson_r"],
             )
             print(
-                f"can squeeze: r = {result['pearson_r']:.3f} over {result['points']} episodes "
+                f"can squeeze: r = {result['pearson_r']:.3f} over {result['points']} points of "
+                f"{result['episodes']} episodes, {sum(result['dropped_per_level'])} dropped the can "
                 f"(paper {result['paper_r']}); {js}, {png}"
             )
         else:

@@ -13,7 +13,7 @@ from forcegrip_rl.layout import group_sizes
 from forcegrip_rl.models import ForceGripAgent, make_agent
 from forcegrip_rl.recipes.config import RecipeConfig, check_env, config_from_dict
 
-__all__ = ["checkpoint_env", "env_config", "load_agent", "paper_label"]
+__all__ = ["PHASES", "checkpoint_env", "env_config", "load_agent", "paper_label"]
 
 
 def paper_label(cfg: RecipeConfig) -> str:
@@ -40,6 +40,10 @@ def env_config(base: EnvConfig, overrides: Mapping[str, Any]) -> EnvConfig:
     return check_env(EnvConfig.from_dict(overrides, base))
 
 
+PHASES = ("final", "trained")
+"""Curriculum phases a checkpoint's env can run in (:func:`checkpoint_env`)."""
+
+
 def checkpoint_env(
     cfg: RecipeConfig,
     ckpt: Mapping[str, Any],
@@ -47,10 +51,16 @@ def checkpoint_env(
     device: torch.device,
     seed: int,
     overrides: Mapping[str, Any],
+    phase: str = "trained",
 ) -> ForceGripTransformedEnv:
-    """The training env of ``cfg`` with ``overrides``, in the curriculum phase of the checkpoint's
-    last trained epoch."""
+    """The training env of ``cfg`` with ``overrides``, in a curriculum phase: ``"trained"``, the
+    phase of the checkpoint's last trained epoch; ``"final"``, the curriculum's last stage, the
+    whole task (every curriculum ends with trigger variation and wrist motion: P3 or P3-b), whatever
+    epoch the checkpoint reached."""
+    if phase not in PHASES:
+        raise ValueError(f"phase must be one of {', '.join(PHASES)}, got {phase!r}")
     env = make_env(env_config(cfg.env, overrides), num_envs, device, seed)
     env.curriculum.load_state_dict(ckpt["curriculum"])
-    env.curriculum.advance(max(ckpt["epoch"] - 1, 0))
+    epoch = max(ckpt["epoch"] - 1, 0)
+    env.curriculum.advance(max(epoch, env.curriculum.stage_starts[-1]) if phase == "final" else epoch)
     return env
