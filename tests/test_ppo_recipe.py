@@ -172,6 +172,8 @@ def test_evaluate_cli_writes_table_and_can_squeeze(tmp_path):
                 "1",
                 "--settle-steps",
                 "30",
+                "--set",
+                "env.f_max=8.0",
                 "--device",
                 "cpu",
                 "--out",
@@ -184,6 +186,7 @@ def test_evaluate_cli_writes_table_and_can_squeeze(tmp_path):
     assert squeeze["env_overrides"]["object_shape"] == "can" and squeeze["points"] <= 3
     assert squeeze["env_overrides"]["wrist_motion"] is False  # a user holding the can: no P3 shaking
     assert squeeze["episodes"] == 3 and len(squeeze["dropped_per_level"]) == 3
+    assert squeeze["f_max_kgf"] == 8.0  # the env's force scale, also the plot's ideal line
     assert squeeze["points"] <= squeeze["episodes"] and sum(squeeze["dropped_per_level"]) <= 3
     assert (out / "can_squeeze_epoch000002.png").is_file()
 

@@ -68,7 +68,7 @@ def tracking_figure(
     fig = Figure(figsize=(7.0, 1.9 * worlds + 0.6))
     axes = [fig.add_subplot(worlds, 1, k + 1) for k in range(worlds)]
     for k, ax in enumerate(axes):
-        ax.plot(t.numpy(), (f_max * trigger[:, k]).numpy(), "k--", lw=1.0, label="target 10 kgf x u")
+        ax.plot(t.numpy(), (f_max * trigger[:, k]).numpy(), "k--", lw=1.0, label=f"target {f_max:g} kgf x u")
         ax.plot(t.numpy(), grip_kgf[:, k].numpy(), lw=1.2, label="measured grip")
         for start in t[1:][episode_start[1:, k].bool()]:  # the first decision always starts one
             ax.axvline(float(start), color="r", lw=0.8, alpha=0.6)

@@ -234,6 +234,7 @@ def can_squeeze(
             f"got {episodes} and {settle_steps}"
         )
     env = checkpoint_env(cfg, ckpt, len(levels), dev, seed, overrides)
+    f_max = env.config.f_max  # [kgf] at u = 1
     recorder = _recorder(env, video, keyframes, world=len(levels) - 1)
     data = rollout(env, agent, episodes, length, deterministic, progress, recorder)["next"]
     rendered = recorder.close() if recorder is not None else []
@@ -253,6 +254,7 @@ def can_squeeze(
         "episodes": int(counted_ends.sum()),
         "dropped_per_level": dropped.tolist(),
         "levels": [float(v) for v in levels],
+        "f_max_kgf": f_max,
         "trigger": u.tolist(),
         "grip_kgf": grip.tolist(),
         "settle_steps": settle_steps,
@@ -365,6 +367,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 torch.tensor(result["grip_kgf"]),
                 out / f"{stem}.png",
                 r=result["pearson_r"],
+                f_max=result["f_max_kgf"],
             )
             print(
                 f"can squeeze: r = {result['pearson_r']:.3f} over {result['points']} points of "
