@@ -296,6 +296,28 @@ def test_strict_json_has_no_nan():
     assert strict_json({"r": float("nan"), "x": [1.0, float("inf")], "n": 3}) == {"r": None, "x": [1.0, None], "n": 3}
 
 
+def test_evaluate_default_episodes_suit_each_mode(trained, tmp_path, monkeypatch):
+    """1000 episodes in all for Table 2, 64 per level for the can squeeze (not 1000 x 11 levels)."""
+    from forcegrip_rl.recipes import evaluate
+    from forcegrip_rl.recipes.config import ConfigError
+
+    asked = {}
+
+    def record(mode):
+        def run(checkpoint, episodes, **kwargs):
+            asked[mode] = episodes
+            raise ConfigError("recorded")  # stop before any rollout
+
+        return run
+
+    monkeypatch.setattr(evaluate, "evaluate", record("table2"))
+    monkeypatch.setattr(evaluate, "can_squeeze", record("can_squeeze"))
+    args = ["--checkpoint", str(trained), "--device", "cpu", "--out", str(tmp_path)]
+    assert evaluate.main(args) == 2 and evaluate.main([*args, "--can-squeeze"]) == 2
+    assert asked == {"table2": 1000, "can_squeeze": 64}
+    assert evaluate.main([*args, "--can-squeeze", "--episodes", "5"]) == 2 and asked["can_squeeze"] == 5
+
+
 def test_can_squeeze_json_is_strict(trained, tmp_path, monkeypatch):
     from forcegrip_rl.recipes import evaluate
 

@@ -281,8 +281,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--episodes",
         type=int_at_least(1),
-        default=1000,
-        help="episodes in total (Table 2 mode) or per trigger level (--can-squeeze)",
+        help="episodes in total (Table 2 mode, default 1000) or per trigger level (--can-squeeze, default 64)",
     )
     parser.add_argument(
         "--num-envs", type=int_at_least(1), help="parallel envs in Table 2 mode (default: min(episodes, training envs))"
@@ -355,10 +354,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.can_squeeze:
             levels = torch.linspace(0.0, 1.0, args.levels).tolist()
             result = can_squeeze(
-                args.checkpoint, args.episodes, levels=levels, settle_steps=args.settle_steps, **common
+                args.checkpoint, args.episodes or 64, levels=levels, settle_steps=args.settle_steps, **common
             )
         else:
-            result = evaluate(args.checkpoint, args.episodes, num_envs=args.num_envs, phase=args.phase, **common)
+            result = evaluate(
+                args.checkpoint, args.episodes or 1000, num_envs=args.num_envs, phase=args.phase, **common
+            )
         stem = f"{mode}_epoch{result['epoch']:06d}"
         js = write_json(out / f"{stem}.json", result)
         if args.can_squeeze:
