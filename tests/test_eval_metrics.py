@@ -119,6 +119,7 @@ def test_markdown_table():
     table = markdown_table(result)
     assert "| ESR (%) | 80.00 | 81.30 |" in table
     assert "| FR | 0.500 | 0.607 |" in table
+    assert "1000 episodes, P3)" in markdown_table({**result, "stage": "P3"})  # the conditions it ran in
 
 
 def test_curves_cli_writes_png(tmp_path):

@@ -188,7 +188,8 @@ def evaluate(
 def markdown_table(result: Mapping[str, Any]) -> str:
     """ESR (%), PR, FR of :func:`evaluate`'s result beside the paper's Table 2 column."""
     paper = result.get("paper") or {}
-    ours = f"this run (epoch {result['epoch']}, {result['episodes']} episodes, {result['stage']})"
+    stage = f", {result['stage']}" if result.get("stage") else ""  # results written before 2026-12-21 lack it
+    ours = f"this run (epoch {result['epoch']}, {result['episodes']} episodes{stage})"
     lines = [f"| metric | {ours} | paper {result['label']} |", "|---|---|---|"]
     for key, name, fmt, factor in (
         ("esr", "ESR (%)", ".2f", 100.0),
