@@ -24,6 +24,7 @@ __all__ = [
     "PAPER_CAN_SQUEEZE_R",
     "PAPER_TABLE2",
     "can_squeeze_points",
+    "counted_episode_ends",
     "episode_index",
     "episode_success_ratio",
     "finished_mask",
@@ -86,12 +87,17 @@ def finished_mask(done: torch.Tensor, max_episodes: int | torch.Tensor | None = 
     return keep
 
 
+def counted_episode_ends(done: torch.Tensor, max_episodes: int | torch.Tensor | None = None) -> torch.Tensor:
+    """(N, T) bool: the last decision of every finished episode that counts (see ``max_episodes``)."""
+    d = _nt(done).bool()
+    return d & finished_mask(d, max_episodes)
+
+
 def episode_success_ratio(
     done: torch.Tensor, terminated: torch.Tensor, max_episodes: int | torch.Tensor | None = None
 ) -> float:
     """ESR in [0, 1]: finished episodes that ended by time limit / finished episodes (NaN if none)."""
-    d, term = _nt(done).bool(), _nt(terminated).bool()
-    ends = d & finished_mask(d, max_episodes)
+    ends, term = counted_episode_ends(done, max_episodes), _nt(terminated).bool()
     n = int(ends.sum())
     return float((ends & ~term).sum()) / n if n else math.nan
 
@@ -118,7 +124,7 @@ def table2_metrics(
         "esr": episode_success_ratio(done, terminated, max_episodes),
         "pr": mean_over_finished(proximity_reward, done, max_episodes),
         "fr": mean_over_finished(force_reward, done, max_episodes),
-        "episodes": int((_nt(done).bool() & mask).sum()),
+        "episodes": int(counted_episode_ends(done, max_episodes).sum()),
         "decisions": int(mask.sum()),
     }
 

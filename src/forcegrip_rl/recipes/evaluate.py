@@ -40,7 +40,7 @@ from forcegrip_rl.eval.metrics import (
     PAPER_CAN_SQUEEZE_R,
     PAPER_TABLE2,
     can_squeeze_points,
-    finished_mask,
+    counted_episode_ends,
     pearson_r,
     table2_metrics,
 )
@@ -243,16 +243,15 @@ def can_squeeze(
     u, grip = can_squeeze_points(
         data["stats", "trigger"], data["stats", "grip_kgf"], data["done"], settle_steps, episodes
     )
-    done = data["done"].reshape(len(levels), -1)
-    counted_ends = done & finished_mask(done, episodes)
-    dropped = (counted_ends & data["terminated"].reshape(len(levels), -1)).sum(1)
+    ends = counted_episode_ends(data["done"], episodes)  # (levels, T): one env per level
+    dropped = (ends & data["terminated"].reshape(ends.shape)).sum(1)
     return {
         "checkpoint": ckpt["path"],
         "epoch": ckpt["epoch"],
         "pearson_r": pearson_r(u, grip) if len(u) >= 2 else math.nan,
         "paper_r": PAPER_CAN_SQUEEZE_R["ForceGrip"],
         "points": len(u),
-        "episodes": int(counted_ends.sum()),
+        "episodes": int(ends.sum()),
         "dropped_per_level": dropped.tolist(),
         "levels": [float(v) for v in levels],
         "f_max_kgf": f_max,
