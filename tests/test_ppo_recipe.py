@@ -241,3 +241,26 @@ def test_an_in_memory_mesh_is_not_saved_with_a_run(tmp_path):
     with pytest.raises(ConfigError, match="mesh_file"):
         train(cfg)
     assert not (tmp_path / "smoke").exists()  # refused before the run directory was made
+
+
+def test_a_config_toml_already_in_the_directory_is_kept_not_overwritten(tmp_path, monkeypatch, capsys):
+    run_dir = tmp_path / "mine"
+    run_dir.mkdir()
+    (run_dir / "config.toml").write_text("# my notes\n")
+    sets = (f"run.root={tmp_path}", "run.name=mine", "run.progress=false", "run.epochs=2")
+    assert main([str(SMOKE), *(f"--set={o}" for o in sets), "--stop-at", "1"]) == 0
+    kept = list(run_dir.glob("config.toml.*.old"))
+    assert [p.read_text() for p in kept] == ["# my notes\n"]
+    assert kept[0].name in capsys.readouterr().err
+    first = (run_dir / "config.toml").read_text()
+    # the same settings through another spelling of the path: config.toml stays as it was
+    monkeypatch.chdir(run_dir)
+    assert main(["--resume", "."]) == 0
+    assert len(list(run_dir.glob("config.toml.*.old"))) == 1
+    assert (run_dir / "config.toml").read_text() == first
+    # changed settings: the config they replace is kept
+    monkeypatch.chdir(tmp_path)
+    assert main(["--resume", "mine", "--set", "run.epochs=3"]) == 0
+    kept = sorted(p.read_text() for p in run_dir.glob("config.toml.*.old"))
+    assert len(kept) == 2 and first in kept
+    assert load_config(run_dir / "config.toml").run.epochs == 3

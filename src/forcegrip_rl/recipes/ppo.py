@@ -109,6 +109,7 @@ from forcegrip_rl.runs import (
     rng_state,
     save_checkpoint,
     set_rng_state,
+    utc_stamp,
 )
 from forcegrip_rl.runs.checkpoints import checkpoint_path
 
@@ -379,7 +380,11 @@ def _resume_check(point: ResumePoint, cfg: RecipeConfig, world_size: int) -> Rec
     """``cfg`` moved to the resume point's run directory, after the checks that need no env:
     settings a run keeps (network, curriculum, seed) and the world size."""
     run_dir = point.run_dir
-    cfg = dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, root=str(run_dir.parent), name=run_dir.name))
+    # the recorded root and name where they still lead here (config.toml stays as it was), else the
+    # directory's absolute path (a moved or copied run; a relative one would depend on the cwd)
+    if not _same_path(Path(cfg.run.root) / cfg.run.name, run_dir):
+        home = run_dir.resolve()
+        cfg = dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, root=str(home.parent), name=home.name))
     conflicts = resume_conflicts(
         config_from_dict(point.checkpoint["config"], notify_deprecated=False), cfg, point.epoch
     )
@@ -426,6 +431,31 @@ def _load_state(point: ResumePoint, agent, optimizer, scheduler, curriculum, env
             f"{Path(ckpt['path']).name} was saved on another device type: the env's random stream "
             "restarts from a seed derived from the saved one (the run goes on, not bit-exact)"
         )
+
+
+def _same_path(a: Path, b: Path) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
+def _write_config(path: Path, text: str) -> Path | None:
+    """Write the run's resolved config to ``path``; a different file already there (a resume with
+    other settings, or a file a user kept in the directory) is kept as ``config.toml.<UTC>.old``
+    first, and its new name returned."""
+    kept = None
+    try:
+        old = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        old = text
+    except (OSError, UnicodeDecodeError):
+        old = None
+    if old != text:
+        kept = aside_path(path, f"{utc_stamp()}.old")
+        os.replace(path, kept)
+    atomic_write(path, text)
+    return kept
 
 
 def train(
@@ -556,9 +586,11 @@ def _train(
             if fork_note:
                 notice(fork_note)
             run.write_identity(identity)
-            atomic_write(run.path / "config.toml", dump_toml(cfg))
+            config_kept = _write_config(run.path / "config.toml", dump_toml(cfg))
         except OSError as err:
             raise RunError(f"cannot write to {run.path}: {err.strerror or err}") from err
+        if config_kept is not None:
+            notice(f"config.toml: the one that was there differs from this run's: it is kept as {config_kept.name}")
         if fork_note is None:
             logged_to_wandb = log.last_epoch
         dropped = log.restart(start)
