@@ -107,6 +107,7 @@ from forcegrip_rl.runs import (
     quiet_warp,
     resume_point,
     rng_state,
+    same_path,
     save_checkpoint,
     set_rng_state,
     utc_stamp,
@@ -382,7 +383,7 @@ def _resume_check(point: ResumePoint, cfg: RecipeConfig, world_size: int) -> Rec
     run_dir = point.run_dir
     # the recorded root and name where they still lead here (config.toml stays as it was), else the
     # directory's absolute path (a moved or copied run; a relative one would depend on the cwd)
-    if not _same_path(Path(cfg.run.root) / cfg.run.name, run_dir):
+    if not same_path(Path(cfg.run.root) / cfg.run.name, run_dir):
         home = run_dir.resolve()
         cfg = dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, root=str(home.parent), name=home.name))
     conflicts = resume_conflicts(
@@ -431,13 +432,6 @@ def _load_state(point: ResumePoint, agent, optimizer, scheduler, curriculum, env
             f"{Path(ckpt['path']).name} was saved on another device type: the env's random stream "
             "restarts from a seed derived from the saved one (the run goes on, not bit-exact)"
         )
-
-
-def _same_path(a: Path, b: Path) -> bool:
-    try:
-        return os.path.samefile(a, b)
-    except OSError:
-        return False
 
 
 def _write_config(path: Path, text: str) -> Path | None:

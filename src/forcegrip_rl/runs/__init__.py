@@ -23,7 +23,7 @@ from forcegrip_rl.runs.checkpoints import (
 )
 from forcegrip_rl.runs.directory import RunDirectory
 from forcegrip_rl.runs.errors import RunError, RunLockedError
-from forcegrip_rl.runs.files import aside_path, atomic_write, strict_json, utc_stamp, write_json
+from forcegrip_rl.runs.files import aside_path, atomic_write, same_path, strict_json, utc_stamp, write_json
 from forcegrip_rl.runs.guard import NonFiniteError, check_finite
 from forcegrip_rl.runs.log import CSVLog, init_wandb
 from forcegrip_rl.runs.output import notice, quiet_warp
@@ -55,6 +55,7 @@ __all__ = [
     "resume_point",
     "rng_state",
     "run_dir_of",
+    "same_path",
     "save_checkpoint",
     "set_global_rng_state",
     "set_rng_state",

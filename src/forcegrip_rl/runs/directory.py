@@ -27,7 +27,7 @@ from typing import Any
 
 from forcegrip_rl.runs.checkpoints import list_checkpoints
 from forcegrip_rl.runs.errors import RunError, RunLockedError
-from forcegrip_rl.runs.files import aside_path, utc_stamp, write_json
+from forcegrip_rl.runs.files import aside_path, same_path, utc_stamp, write_json
 
 __all__ = ["RUN_FORMAT", "RunDirectory"]
 
@@ -107,7 +107,7 @@ class RunDirectory:
             return meta, None
         original = RunDirectory(meta.get("path", ""))
         other = original.read_identity() if meta.get("path") else None
-        if other is not None and other.get("id") == meta.get("id") and not _same_dir(original.path, self.path):
+        if other is not None and other.get("id") == meta.get("id") and not same_path(original.path, self.path):
             fork = {
                 "format": RUN_FORMAT,
                 "id": self._new_id(),
@@ -134,10 +134,3 @@ class RunDirectory:
     def _new_id(self) -> str:
         """Unique, readable and drawn from the OS (no process RNG stream is touched)."""
         return f"{self.path.name}-{time.strftime('%Y%m%d-%H%M%S')}-{secrets.token_hex(3)}"
-
-
-def _same_dir(a: Path, b: Path) -> bool:
-    try:
-        return os.path.samefile(a, b)
-    except OSError:
-        return False

@@ -16,7 +16,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import IO, Any
 
-__all__ = ["aside_path", "atomic_write", "atomic_writer", "strict_json", "utc_stamp", "write_json"]
+__all__ = ["aside_path", "atomic_write", "atomic_writer", "same_path", "strict_json", "utc_stamp", "write_json"]
 
 
 def atomic_writer(path: str | Path, write: Callable[[IO[bytes]], None]) -> Path:
@@ -55,6 +55,14 @@ def aside_path(path: str | Path, tag: str) -> Path:
     while target.exists():
         target, n = path.with_name(f"{path.name}.{tag}-{n}"), n + 1
     return target
+
+
+def same_path(a: str | Path, b: str | Path) -> bool:
+    """Whether ``a`` and ``b`` both exist and are the same file or directory (however spelled)."""
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False
 
 
 def utc_stamp() -> str:
