@@ -448,3 +448,16 @@ def test_verbose_brings_warp_output_back():
         [sys.executable, "-c", code], capture_output=True, text=True, env=PY_ENV, timeout=120, check=False
     )
     assert proc.returncode == 0 and "initialized" in proc.stdout + proc.stderr
+
+
+def test_temporaries_of_a_killed_write_are_removed_on_resume(run_copy, capsys):
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    dead_pid = int(dead.stdout)
+    stale = run_copy / "checkpoints" / f".epoch_000004.pt.tmp-{dead_pid}"
+    stale.write_bytes(b"half a checkpoint")
+    live = run_copy / f".table.md.tmp-{os.getppid()}"  # a process that still runs: its write is its own
+    live.write_bytes(b"in progress")
+    assert ppo.main(["--resume", str(run_copy), "--set", "run.epochs=4"]) == 0
+    assert not stale.exists() and stale.name in capsys.readouterr().err
+    assert live.read_bytes() == b"in progress"
+    assert (run_copy / "checkpoints" / "epoch_000004.pt").is_file()

@@ -581,8 +581,11 @@ def _train(
                 notice(fork_note)
             run.write_identity(identity)
             config_kept = _write_config(run.path / "config.toml", dump_toml(cfg))
+            stale = run.remove_stale_temporaries()
         except OSError as err:
             raise RunError(f"cannot write to {run.path}: {err.strerror or err}") from err
+        if stale:
+            notice(f"removed {len(stale)} temporary file(s) a killed write left: {', '.join(p.name for p in stale)}")
         if config_kept is not None:
             notice(f"config.toml: the one that was there differs from this run's: it is kept as {config_kept.name}")
         if fork_note is None:

@@ -78,6 +78,20 @@ class RunDirectory:
         finally:
             os.close(fd)  # releases the lock
 
+    def remove_stale_temporaries(self) -> list[Path]:
+        """Remove the temporary files of atomic writes (``.<name>.tmp-<pid>``, see ``files.py``) that a
+        process killed mid-write (kill -9, power loss) left here and in ``checkpoints/``; a
+        checkpoint's can be hundreds of MB. One whose process still runs on this host stays. Call
+        it with the lock held (no training of this directory writes then). Returns those removed."""
+        removed = []
+        for folder in (self.path, self.path / "checkpoints"):
+            for tmp in folder.glob(".*.tmp-*") if folder.is_dir() else ():
+                pid = tmp.name.rpartition(".tmp-")[2]
+                if pid.isdigit() and not _running(int(pid)) and tmp.is_file():
+                    tmp.unlink(missing_ok=True)
+                    removed.append(tmp)
+        return removed
+
     # ------------------------------------------------------------------ identity
     def read_identity(self) -> dict[str, Any] | None:
         """``run.json``, or None when the directory has none (yet) or it is unreadable."""
@@ -134,3 +148,16 @@ class RunDirectory:
     def _new_id(self) -> str:
         """Unique, readable and drawn from the OS (no process RNG stream is touched)."""
         return f"{self.path.name}-{time.strftime('%Y%m%d-%H%M%S')}-{secrets.token_hex(3)}"
+
+
+def _running(pid: int) -> bool:
+    """Whether a process ``pid`` exists on this host (one of another user's counts)."""
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
