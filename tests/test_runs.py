@@ -394,6 +394,8 @@ def test_can_squeeze_json_is_strict(trained, tmp_path, monkeypatch):
         ("play", ["--policy", "x", "--seconds", "nan"], "--seconds: must be a finite number > 0"),
         ("play", ["--policy", "x", "--worlds", "0"], "--worlds: must be >= 1"),
         ("export", ["--checkpoint", "x", "--opset", "0"], "--opset: must be >= 7"),
+        ("view", ["--policy", "x", "--port", "99999"], "--port: must be <= 65535"),
+        ("view", ["--policy", "x", "--trigger", "1.5"], "--trigger: must be <= 1"),
     ],
 )
 def test_clis_reject_impossible_numbers(module, args, message, capsys):

@@ -10,8 +10,8 @@ from collections.abc import Callable
 __all__ = ["add_verbose", "float_at_least", "int_at_least"]
 
 
-def int_at_least(minimum: int) -> Callable[[str], int]:
-    """An argparse ``type``: an integer >= ``minimum``."""
+def int_at_least(minimum: int, maximum: int | None = None) -> Callable[[str], int]:
+    """An argparse ``type``: an integer >= ``minimum`` (and <= ``maximum`` if given)."""
 
     def parse(text: str) -> int:
         try:
@@ -20,13 +20,15 @@ def int_at_least(minimum: int) -> Callable[[str], int]:
             raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
         if value < minimum:
             raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {value}")
+        if maximum is not None and value > maximum:
+            raise argparse.ArgumentTypeError(f"must be <= {maximum}, got {value}")
         return value
 
     return parse
 
 
-def float_at_least(minimum: float, *, strict: bool = False) -> Callable[[str], float]:
-    """An argparse ``type``: a finite number >= ``minimum`` (> with ``strict``)."""
+def float_at_least(minimum: float, *, strict: bool = False, maximum: float | None = None) -> Callable[[str], float]:
+    """An argparse ``type``: a finite number >= ``minimum`` (> with ``strict``), <= ``maximum`` if given."""
 
     def parse(text: str) -> float:
         try:
@@ -37,6 +39,8 @@ def float_at_least(minimum: float, *, strict: bool = False) -> Callable[[str], f
             raise argparse.ArgumentTypeError(
                 f"must be a finite number {'>' if strict else '>='} {minimum:g}, got {text}"
             )
+        if maximum is not None and value > maximum:
+            raise argparse.ArgumentTypeError(f"must be <= {maximum:g}, got {text}")
         return value
 
     return parse

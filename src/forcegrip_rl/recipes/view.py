@@ -35,9 +35,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     parser.add_argument("--object", dest="obj", default="random", choices=OBJECTS, help="object at start")
     parser.add_argument("--wrist-motion", action="store_true", help="start with random wrist motion (P3)")
-    parser.add_argument("--trigger", type=float_at_least(0.0), default=0.0, help="trigger u in [0, 1] at start")
+    parser.add_argument(
+        "--trigger", type=float_at_least(0.0, maximum=1.0), default=0.0, help="trigger u in [0, 1] at start"
+    )
     parser.add_argument("--host", default="127.0.0.1", help="address to serve on (0.0.0.0: every interface)")
-    parser.add_argument("--port", type=int_at_least(0), default=8080, help="port to serve on (0: any free port)")
+    parser.add_argument(
+        "--port", type=int_at_least(0, maximum=65535), default=8080, help="port to serve on (0: any free port)"
+    )
     parser.add_argument(
         "--rate", type=float_at_least(0.0), default=30.0, help="decisions per second of wall time (0: flat out)"
     )
