@@ -1,6 +1,7 @@
 """Seeing the hand: rendered replays (Newton's ray-traced camera on the CPU) and the live browser
 viewer, driven through the page in Debian's headless Chromium."""
 
+import csv
 import shutil
 import threading
 import time
@@ -15,13 +16,18 @@ from PIL import Image
 from test_ppo_recipe import smoke_config
 
 from forcegrip_rl.assets import load_hand_json, load_hand_spec
+from forcegrip_rl.envs import EnvConfig
 from forcegrip_rl.envs.config import CAN_SIZE
 from forcegrip_rl.recipes.evaluate import main as evaluate_main
 from forcegrip_rl.recipes.export import main as export_main
+from forcegrip_rl.recipes.play import _write as play_write
 from forcegrip_rl.recipes.play import main as play_main
+from forcegrip_rl.recipes.play import play, profile_name, trigger_profile
 from forcegrip_rl.recipes.ppo import train
 from forcegrip_rl.recipes.sources import ScriptedSource, load_source
+from forcegrip_rl.recipes.trained import env_config
 from forcegrip_rl.sim import HandSimulator, SimConfig
+from forcegrip_rl.sim.rotations import quat_apply, quat_apply_inv
 from forcegrip_rl.viz.replay import ReplayConfig, ReplayRecorder
 from forcegrip_rl.viz.scene import force_arrows
 
@@ -62,21 +68,28 @@ def test_force_arrows_end_at_the_contact_and_point_at_the_object():
     n = len(spec.capsule_names)
     force = torch.zeros(1, n, 3)
     force[0, 7] = torch.tensor([0.0, 3.0, 4.0])  # 5 N on collider 7, wrist frame (the force on the collider)
+    h = np.sqrt(0.5)  # cos and sin of 45 deg
+    wrist_q = torch.tensor([[0.0, 0.0, h, h]])  # xyzw: 90 deg about world z
+    body_q = torch.tensor([h, 0.0, 0.0, h]).expand(1, spec.num_bodies, 4)  # every body 90 deg about world x
+    body_p = torch.tensor([0.1, 0.2, 0.3]).expand(1, spec.num_bodies, 3)
     sim = SimpleNamespace(
         spec=spec,
-        body_pos_w=torch.zeros(1, spec.num_bodies, 3),
-        body_quat_w=torch.tensor([0.0, 0.0, 0.0, 1.0]).expand(1, spec.num_bodies, 4),
-        wrist_quat_w=torch.tensor([[0.0, 0.0, 0.0, 1.0]]),
-        object_pos_w=torch.tensor([[-0.08, -0.05, 0.0]]),
+        body_pos_w=body_p,
+        body_quat_w=body_q,
+        wrist_quat_w=wrist_q,
+        object_pos_w=torch.tensor([[0.05, 0.25, 0.35]]),
         contact_force=force,
     )
     starts, tips, mag = force_arrows(sim, 0, scale=0.01)
     np.testing.assert_allclose(mag, [5.0 if c == 7 else 0.0 for c in range(n)], atol=1e-6)
-    np.testing.assert_allclose(starts[7] - tips[7], [0.0, 0.03, 0.04], atol=1e-9)  # 1 cm per N, along the force
-    a, b = spec.capsule_start[7], spec.capsule_end[7]  # body frames = world frame here
-    axis = a + np.clip(np.dot(sim.object_pos_w[0].numpy() - a, b - a) / np.dot(b - a, b - a), 0, 1) * (b - a)
+    force_w = np.array([-3.0, 0.0, 4.0])  # the wrist-frame force turned 90 deg about z
+    np.testing.assert_allclose(starts[7] - tips[7], 0.01 * force_w, atol=1e-9)  # 1 cm per N, along the force
+    rot_x = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+    a, b = (np.array([0.1, 0.2, 0.3]) + rot_x @ np.asarray(v) for v in (spec.capsule_start[7], spec.capsule_end[7]))
+    centre = sim.object_pos_w[0].numpy()
+    axis = a + np.clip(np.dot(centre - a, b - a) / np.dot(b - a, b - a), 0, 1) * (b - a)
     # the tip is on the collider's surface, on the side the force pushes it away from
-    np.testing.assert_allclose(tips[7], axis - spec.capsule_radius[7] * np.array([0.0, 0.6, 0.8]), atol=1e-9)
+    np.testing.assert_allclose(tips[7], axis - spec.capsule_radius[7] * force_w / 5.0, atol=1e-7)
     np.testing.assert_allclose(starts[0], tips[0])  # no force: no arrow
 
 
@@ -106,6 +119,59 @@ def test_replay_frames_change_when_the_fingers_move(tmp_path):
     video = imageio.mimread(tmp_path / "r.mp4")
     assert len(video) == 24 and video[0].shape == (320, 320, 3)
     np.testing.assert_array_equal(np.asarray(Image.open(files[1]).convert("RGB")), frames[-1])
+
+
+def test_replay_arrows_are_drawn_where_the_camera_sees_the_scene():
+    sim = HandSimulator(SimConfig(num_worlds=1, device="cpu", seed=3))
+    sim.step(torch.zeros(1, 23))
+    renderer = ReplayRecorder(sim, 2, 10.0, cfg=ReplayConfig(width=320, height=224, trace_height=0)).renderer
+    frame = renderer.render()
+    pixels, ok = renderer.project(sim.object_pos_w[0].double().numpy()[None])
+    r, _, b = frame[int(pixels[0, 1]), int(pixels[0, 0])].astype(int)
+    assert ok.all() and b > r + 40  # the object's centre projects onto the ray-traced (blue) object
+    spec, bodies = sim.spec, torch.as_tensor(sim.spec.capsule_body, dtype=torch.long)
+    centres = torch.as_tensor(0.5 * (np.asarray(spec.capsule_start) + np.asarray(spec.capsule_end)))
+    centres = sim.body_pos_w[0, bodies].double() + quat_apply(sim.body_quat_w[0, bodies].double(), centres)
+    pixels, _ = renderer.project(centres.numpy())
+    seen = [(int(y), int(x)) for x, y in pixels if 0 <= x < frame.shape[1] and 0 <= y < frame.shape[0]]
+    background = np.asarray(renderer.cfg.background)
+    assert len(seen) >= 15 and all(np.abs(frame[p] - background).max() > 30 for p in seen)  # on the hand or object
+    sim.contact_force[0, 10] = torch.tensor([0.0, 20.0, 0.0])
+    starts, tips, _ = force_arrows(sim, 0, renderer.cfg.arrow_scale)
+    pixels, _ = renderer.project(0.5 * (starts[10] + tips[10])[None])
+    r, g, b = renderer.render()[int(pixels[0, 1]), int(pixels[0, 0])].astype(int)
+    assert r > 180 and g < 90 and b < 90  # the middle of collider 10's arrow is red
+
+
+def test_replay_arrows_behind_the_object_are_drawn_pale():
+    sim = HandSimulator(SimConfig(num_worlds=1, device="cpu", seed=3))
+    sim.step(torch.zeros(1, 23))
+    renderer = ReplayRecorder(sim, 2, 10.0, cfg=ReplayConfig(width=320, height=224, trace_height=0)).renderer
+    plain = renderer.render().astype(int)
+    spec, bodies = sim.spec, torch.as_tensor(sim.spec.capsule_body, dtype=torch.long)
+    ends = [
+        sim.body_pos_w[0, bodies].double()
+        + quat_apply(sim.body_quat_w[0, bodies].double(), torch.as_tensor(v).double())
+        for v in (spec.capsule_start, spec.capsule_end)
+    ]
+    centre = sim.object_pos_w[0].double()
+    full, pale = [], []
+    for k in range(len(spec.capsule_names)):  # a 5 N push on collider k, away from the object's centre
+        a, b = ends[0][k], ends[1][k]
+        away = a + ((centre - a) @ (b - a) / ((b - a) @ (b - a))).clamp(0, 1) * (b - a) - centre
+        sim.contact_force.zero_()
+        sim.contact_force[0, k] = quat_apply_inv(sim.wrist_quat_w[0].double(), 5.0 * away / away.norm()).float()
+        starts, tips, _ = force_arrows(sim, 0, renderer.cfg.arrow_scale)
+        pixels, _ = renderer.project(np.stack([tips[k], 0.5 * (starts[k] + tips[k])]))
+        (tx, ty), (mx, my) = pixels.astype(int)
+        r, g, bl = renderer.render()[my, mx].astype(int)
+        if r > 180 and g < 90:
+            full.append(k)
+        elif r > 220 and g > 140:
+            pale.append(k)
+        if plain[ty, tx, 2] > plain[ty, tx, 0] + 40:  # its contact lies behind the (blue) object: pale
+            assert k in pale, (k, spec.capsule_names[k], (r, g, bl))
+    assert len(full) >= 2 and len(pale) >= 6, (full, pale)  # fingertips in front: full red
 
 
 def test_replay_config_rejects_sizes_codecs_cannot_take():
@@ -140,6 +206,97 @@ def test_evaluate_renders_the_first_episode(smoke_run, tmp_path, capsys):
     assert "rendered:" in capsys.readouterr().out
     gif = Image.open(out / "table2_epoch_000002_video.gif")
     assert 1 <= gif.n_frames <= 30 and (out / "table2_epoch_000002_video_frame0000.png").is_file()
+
+
+class _FastScripted(ScriptedSource):
+    """The scripted controller on physics of 2 steps per decision: 60 decisions a second."""
+
+    def env_config(self, overrides):
+        return env_config(EnvConfig.from_dict({"sim": {"substeps": 2}}), overrides)
+
+
+class _Limp(ScriptedSource):
+    """A hand that never moves: every object falls out once the hold lets it go."""
+
+    def __call__(self, td):
+        td.set("action", torch.zeros(td.batch_size[0], 23, device=td.device))
+        return td
+
+
+def test_play_keeps_time_in_the_policys_own_decisions(tmp_path):
+    out = tmp_path / "fast"
+    result = play(_FastScripted(), "sine", seconds=1.0, worlds=1, device="cpu", settle=0.5, video=out / "s.gif")
+    assert result["decisions"] == 60 and result["decision_hz"] == 60.0  # 1 s of 60 Hz decisions
+    np.testing.assert_allclose(result["trigger"][15][0], 0.5 + 0.4 * np.sin(2 * np.pi * 0.25 * 0.25), atol=1e-5)
+    gif = Image.open(out / "s.gif")
+    assert gif.n_frames == 20 and gif.info["duration"] == 50  # every 3rd decision, real time
+    files = play_write(result, out)
+    rows = list(csv.DictReader(files[1].read_text().splitlines()))
+    assert rows[30]["time_s"] == "0.5000"
+
+
+def test_a_replay_shows_how_an_episode_ends_and_marks_the_next_where_the_csv_does(tmp_path, monkeypatch):
+    shown = []  # per capture: the object's distance from where its episode's first frame showed it
+    capture = ReplayRecorder.capture
+
+    def spy(self, trigger, grip_kgf, new_episode=False):
+        s = self.renderer.sim
+        p = quat_apply_inv(s.wrist_quat_w[0].double(), (s.object_pos_w[0] - s.wrist_pos_w[0]).double())
+        if new_episode or not shown:
+            self._first = p
+        shown.append((new_episode, float((p - self._first).norm())))
+        return capture(self, trigger, grip_kgf, new_episode)
+
+    monkeypatch.setattr(ReplayRecorder, "capture", spy)
+    result = play(_Limp(), "ramp", seconds=3.0, worlds=1, device="cpu", keyframes=1, keyframe_stem=tmp_path / "k")
+    starts = [t for t, row in enumerate(result["episode_start"]) if row[0]]
+    assert len(starts) >= 2, "the limp hand should lose its object within 3 s"
+    assert [t for t, (new, _) in enumerate(shown) if new] == starts  # the recorder's restarts are the CSV's
+    for t in starts[1:]:  # the last frame of a lost episode shows the object gone, not the next episode
+        assert shown[t - 1][1] > 0.09, shown[t - 1]
+
+
+def test_file_profiles_read_what_spreadsheets_and_play_write(tmp_path):
+    def profile(text, name="p.csv", **kw):
+        path = tmp_path / name
+        path.write_bytes(text.encode(**kw) if kw else text.encode())
+        return trigger_profile(str(path), 0).tolist()
+
+    assert profile("0.1\n0.2\n0.3\n", encoding="utf-8-sig") == pytest.approx([0.1, 0.2, 0.3])  # byte-order mark
+    assert profile('"time_s","Trigger"\n0,0.25\n0.033,0.5\n') == pytest.approx([0.25, 0.5])  # quoted, any case
+    assert profile("# my trigger\n\nu\n0.5\n1\n") == pytest.approx([0.5, 1.0])  # one named column
+    with pytest.raises(ValueError, match="no 'trigger' column"):
+        profile("time_s,u\n0,0.5\n")
+    with pytest.raises(ValueError, match="p.csv:3: not a number"):
+        profile("trigger\n0.5\nhalf\n")
+    played = play(ScriptedSource(), "steps", seconds=0.5, worlds=2, device="cpu", settle=0.0)
+    table = play_write(played, tmp_path / "out")[1]
+    again = trigger_profile(str(table), 0)  # play's own CSV (two worlds): world 0's rows, once each
+    np.testing.assert_allclose(again.numpy(), np.asarray(played["trigger"])[:, 0], atol=1e-5)
+    ramp = tmp_path / "ramp.csv"
+    ramp.write_text("0.5\n")
+    assert profile_name(str(ramp)) == "ramp_file" and profile_name("ramp") == "ramp"
+
+
+@pytest.mark.parametrize("decisions", [3, 4, 5, 300])
+def test_a_ramp_reaches_full_trigger_and_ends_at_zero(decisions):
+    u = trigger_profile("ramp", decisions)
+    assert float(u[0]) == 0.0 and float(u[-1]) == 0.0 and len(u) == decisions
+    assert float(u.max()) == 1.0
+    assert (u.diff()[: int(u.argmax())] > 0).all() and (u.diff()[int(u.argmax()) :] < 0).all()
+
+
+def test_a_replay_replaces_the_key_frames_of_an_earlier_one(tmp_path):
+    old = tmp_path / "r_frame0099.png"
+    Image.new("RGB", (4, 4)).save(old)
+    other = tmp_path / "other_frame0001.png"
+    Image.new("RGB", (4, 4)).save(other)
+    sim = HandSimulator(SimConfig(num_worlds=1, device="cpu", seed=3))
+    rec = ReplayRecorder(sim, 2, 10.0, keyframes=1, keyframe_stem=tmp_path / "r", cfg=ReplayConfig(width=64, height=64))
+    sim.step(torch.zeros(1, 23))
+    rec.capture(0.0, 0.0)
+    assert [f.name for f in rec.close()] == ["r_frame0000.png"]
+    assert not old.exists() and other.exists()  # only this replay's own stem
 
 
 # ----------------------------------------------------------------------------- live viewer

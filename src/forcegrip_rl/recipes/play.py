@@ -10,7 +10,9 @@ total grip [kgf] over time.
 
 Profiles: ``ramp`` (0 -> 1 -> 0), ``steps`` (0, 0.25, 0.5, 0.75, 1, 0.5, 0 held in turn), ``sine``
 (0.5 + 0.4 sin(2 pi 0.25 Hz t)), or a text/CSV file with one trigger value in [0, 1] per decision
-(30 Hz; the first column, or the one named "trigger" under a header row). One world per ``--worlds``, each with its own random object of ``--object``
+(the first column, or the one named "trigger" under a header row; a "world" column: the first world's
+rows, so that a ``play`` CSV plays again). Times are in the policy's own decisions (30 Hz unless its
+physics says otherwise). One world per ``--worlds``, each with its own random object of ``--object``
 (``random``: sphere, box or cylinder; or one of them; ``can``), wrists still unless ``--wrist-motion``.
 An episode lasts the whole profile; a world whose object leaves the hand starts a new one (marked in
 the plot). Writes ``play_<profile>.png``, ``.csv`` (per decision and world) and ``.json`` (mean
@@ -33,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from torchrl.envs.utils import step_mdp
 from tqdm import tqdm
 
 from forcegrip_rl.deploy import FRAMES
@@ -45,60 +48,86 @@ from forcegrip_rl.recipes.sources import OBJECTS, SCRIPTED, PolicySource, load_s
 from forcegrip_rl.runs import RunError, atomic_write, find_checkpoint, notice, quiet_warp, run_dir_of, write_json
 from forcegrip_rl.viz.replay import VIDEO_FORMATS, ReplayConfig, ReplayRecorder
 
-__all__ = ["PROFILES", "main", "play", "profile_name", "trigger_profile"]
+__all__ = ["PROFILES", "file_profile", "main", "play", "profile_name", "trigger_profile"]
 
 PROFILES = ("ramp", "steps", "sine")
 
 
-def trigger_profile(profile: str, decisions: int) -> torch.Tensor:
-    """(T,) trigger values in [0, 1], one per decision: a named profile over ``decisions``, or a
-    text/CSV file's values (its own length; ``decisions`` ignored): its first column, or under a
-    header row (a first line that is not a number) the column named "trigger" if there is one.
-    Blank lines and lines starting with "#" are skipped."""
+def trigger_profile(profile: str, decisions: int, decision_hz: float = DECISION_HZ) -> torch.Tensor:
+    """(T,) trigger values in [0, 1], one per decision (``decision_hz`` of them a second): a named
+    profile over ``decisions``, or a text/CSV file's values (its own length; ``decisions`` ignored),
+    see :func:`file_profile`."""
     t = torch.arange(decisions, dtype=torch.float64)
-    if profile == "ramp":
-        u = 1.0 - (2.0 * t / max(decisions - 1, 1) - 1.0).abs()
+    if profile == "ramp":  # 0 -> 1 at decision (T - 1) // 2 -> 0 at the last
+        peak = (decisions - 1) // 2
+        u = torch.where(t <= peak, t / max(peak, 1), (decisions - 1 - t) / max(decisions - 1 - peak, 1))
     elif profile == "steps":
         levels = torch.tensor([0.0, 0.25, 0.5, 0.75, 1.0, 0.5, 0.0], dtype=torch.float64)
         u = levels[(t * len(levels) / decisions).long().clamp(max=len(levels) - 1)]
     elif profile == "sine":
-        u = 0.5 + 0.4 * torch.sin(2.0 * math.pi * 0.25 * t / DECISION_HZ)
+        u = 0.5 + 0.4 * torch.sin(2.0 * math.pi * 0.25 * t / decision_hz)
     else:
-        path = Path(profile)
-        if not path.is_file():
-            what = "no such file" if path.suffix or path.parent != Path(".") else "not a profile name or a file"
-            raise ValueError(f"profile must be one of {PROFILES} or a file of trigger values: {profile!r} is {what}")
-        values: list[float] = []
-        column, header = 0, None
-        try:
-            text = path.read_text(encoding="utf-8")
-        except UnicodeDecodeError:
-            raise ValueError(f"{path} is not a text file of trigger values") from None
-        for i, line in enumerate(text.splitlines(), 1):
-            cells = [c.strip() for c in line.split(",")]
-            if not cells[0] or cells[0].startswith("#"):
-                continue
-            try:
-                values.append(float(cells[column]))
-            except (ValueError, IndexError):
-                if values or header is not None:
-                    raise ValueError(f"{path}:{i}: not a number: {line.strip()!r}") from None
-                header = cells  # the first line holds column names
-                column = cells.index("trigger") if "trigger" in cells else 0
-        u = torch.tensor(values, dtype=torch.float64)
-        if len(u) == 0:
-            raise ValueError(f"{path} holds no trigger values")
-        bad = ~torch.isfinite(u) | (u < 0.0) | (u > 1.0)
-        if bad.any():
-            i = int(bad.nonzero()[0])
-            raise ValueError(f"{path}: trigger values must be in [0, 1]; value {i + 1} is {float(u[i])}")
+        u = file_profile(profile)
     return u.float()
 
 
-def profile_name(profile: str) -> str:
-    """The name of a profile in output file names: a named profile itself, a file's stem."""
+def file_profile(profile: str | Path) -> torch.Tensor:
+    """(T,) float64 trigger values in [0, 1] of a text/CSV file, one per decision: its first column,
+    or under a header row (a first row that is not all numbers; names compared without case, quotes
+    or a byte-order mark) the column named "trigger", which a header of several columns must have.
+    A file with a "world" column (``play``'s own CSV) gives the rows of its first world. Blank rows
+    and rows starting with "#" are skipped. A ValueError names the file and row of anything else."""
     path = Path(profile)
-    return path.stem if path.is_file() else profile
+    if not path.is_file():
+        what = "no such file" if path.suffix or path.parent != Path(".") else "not a profile name or a file"
+        raise ValueError(f"profile must be one of {PROFILES} or a file of trigger values: {str(profile)!r} is {what}")
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError:
+        raise ValueError(f"{path} is not a text file of trigger values") from None
+    values: list[float] = []
+    column, world_column, world = 0, None, None
+    header = None
+    for i, row in enumerate(csv.reader(io.StringIO(text)), 1):
+        cells = [c.strip() for c in row]
+        if not cells or not cells[0] or cells[0].startswith("#"):
+            continue
+        if header is None and not values:
+            try:
+                [float(c) for c in cells]
+            except ValueError:  # the first row holds column names
+                header = [c.lower() for c in cells]
+                if "trigger" in header:
+                    column = header.index("trigger")
+                elif len(header) > 1:
+                    raise ValueError(f"{path}:{i}: the header {cells} has no 'trigger' column") from None
+                world_column = header.index("world") if "world" in header else None
+                continue
+        try:
+            if world_column is not None:
+                world = cells[world_column] if world is None else world
+                if cells[world_column] != world:
+                    continue
+            values.append(float(cells[column]))
+        except (ValueError, IndexError):
+            raise ValueError(f"{path}:{i}: not a number: {','.join(row)!r}") from None
+    u = torch.tensor(values, dtype=torch.float64)
+    if len(u) == 0:
+        raise ValueError(f"{path} holds no trigger values")
+    bad = ~torch.isfinite(u) | (u < 0.0) | (u > 1.0)
+    if bad.any():
+        i = int(bad.nonzero()[0])
+        raise ValueError(f"{path}: trigger values must be in [0, 1]; value {i + 1} is {float(u[i])}")
+    return u
+
+
+def profile_name(profile: str) -> str:
+    """The name of a profile in output file names: a named profile itself, a file's stem (with
+    ``_file`` added where the stem is a named profile's, so that ``ramp.csv`` keeps ``ramp``'s files)."""
+    path = Path(profile)
+    if profile in PROFILES or not path.is_file():
+        return profile
+    return f"{path.stem}_file" if path.stem in PROFILES else path.stem
 
 
 @torch.no_grad()
@@ -127,11 +156,15 @@ def play(
     ``keyframes`` PNGs ``<keyframe_stem>_frameNNNN.png`` (see
     :class:`~forcegrip_rl.viz.replay.ReplayRecorder`). Ctrl-C ends the profile early: the result
     (and the video) covers the decisions played."""
-    u = trigger_profile(profile, max(1, round(seconds * DECISION_HZ)))
+    dev = resolve_device(device)
+    torch.manual_seed(seed)
+    source = policy if isinstance(policy, PolicySource) else load_source(policy, dev, frame)
+    hz = 1.0 / source.env_config(object_overrides(obj)).sim.decision_dt  # the policy's own decision rate
+    u = trigger_profile(profile, max(1, round(seconds * hz)), hz)
     steps = len(u)
-    if steps <= round(settle * DECISION_HZ):
+    if steps <= round(settle * hz):
         notice(
-            f"the profile lasts {steps / DECISION_HZ:.2f} s ({steps} decisions at {DECISION_HZ} Hz), no longer than "
+            f"the profile lasts {steps / hz:.2f} s ({steps} decisions at {hz:g} Hz), no longer than "
             f"--settle {settle:g} s: the summary (error, r) will be empty; lower --settle to get one"
         )
     overrides = {
@@ -140,9 +173,6 @@ def play(
         "wrist_motion": wrist_motion,
         **object_overrides(obj),
     }
-    dev = resolve_device(device)
-    torch.manual_seed(seed)
-    source = policy if isinstance(policy, PolicySource) else load_source(policy, dev, frame)
     env = source.make_env(overrides, worlds, dev, seed)
     f_max = env.config.f_max  # [kgf] at u = 1
     td = env.reset()
@@ -157,14 +187,15 @@ def play(
     bar = tqdm(total=steps, desc="decisions", unit="", disable=not progress, leave=False)
     try:
         for _ in range(steps):
-            out, td = env.step_and_maybe_reset(source(td))
+            out = env.step(source(td))
             rows_u.append(out["next", "stats", "trigger"].reshape(worlds))
             rows_grip.append(out["next", "stats", "grip_kgf"].reshape(worlds))
             rows_start.append(started.clone())
-            started = out["next", "done"].reshape(worlds).clone()
-            source.reset(started)
-            if recorder is not None:
+            if recorder is not None:  # the state after this decision, before a lost object's world restarts
                 recorder.capture(float(rows_u[-1][0]), float(rows_grip[-1][0]), new_episode=bool(started[0]))
+            started = out["next", "done"].reshape(worlds).clone()
+            td = env.maybe_reset(step_mdp(out, exclude_action=False))
+            source.reset(started)
             bar.update()
     except KeyboardInterrupt:
         if not rows_grip:
@@ -180,7 +211,7 @@ def play(
     grip = torch.stack(rows_grip).cpu()
     starts = torch.stack(rows_start).cpu()
     target = f_max * trig
-    keep = torch.arange(steps) >= round(settle * DECISION_HZ)
+    keep = torch.arange(steps) >= round(settle * hz)
     err = (grip - target)[keep].abs()
     return {
         **source.info,
@@ -189,6 +220,7 @@ def play(
         "object": obj,
         "wrist_motion": wrist_motion,
         "decisions": steps,
+        "decision_hz": hz,
         "worlds": worlds,
         "settle_s": settle,
         "f_max_kgf": f_max,
@@ -207,7 +239,7 @@ def _write(result: dict[str, Any], out: Path) -> list[Path]:
     png, table, js = (out / f"play_{name}.{ext}" for ext in ("png", "csv", "json"))
     out.mkdir(parents=True, exist_ok=True)
     trig, grip, starts = (torch.tensor(result[k]) for k in ("trigger", "grip_kgf", "episode_start"))
-    f_max = result["f_max_kgf"]
+    f_max, hz = result["f_max_kgf"], result["decision_hz"]
     text = io.StringIO()
     w = csv.writer(text)
     w.writerow(["decision", "time_s", "world", "trigger", "target_kgf", "grip_kgf", "episode_start"])
@@ -217,7 +249,7 @@ def _write(result: dict[str, Any], out: Path) -> list[Path]:
             w.writerow(
                 [
                     t,
-                    f"{t / DECISION_HZ:.4f}",
+                    f"{t / hz:.4f}",
                     k,
                     f"{u:.5f}",
                     f"{f_max * u:.4f}",
@@ -228,7 +260,7 @@ def _write(result: dict[str, Any], out: Path) -> list[Path]:
     atomic_write(table, text.getvalue())
     write_json(js, {k: v for k, v in result.items() if k not in ("trigger", "grip_kgf", "episode_start")})
     title = f"{name}: mean |error| {result['mean_abs_error_kgf']:.2f} kgf, r = {result['pearson_r']:.3f}"
-    tracking_figure(trig, grip, starts, png, dt=1.0 / DECISION_HZ, f_max=f_max, title=title)
+    tracking_figure(trig, grip, starts, png, dt=1.0 / hz, f_max=f_max, title=title)
     return [png, table, js]
 
 
@@ -255,7 +287,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--policy", required=True, help="checkpoint file, run directory, exported .onnx, or 'scripted' (no training)"
     )
-    parser.add_argument("--profile", default="ramp", help=f"{', '.join(PROFILES)}, or a file of trigger values (30 Hz)")
+    parser.add_argument(
+        "--profile", default="ramp", help=f"{', '.join(PROFILES)}, or a file of trigger values (one per decision)"
+    )
     parser.add_argument(
         "--seconds", type=float_at_least(0.0, strict=True), default=10.0, help="length of a named profile [s]"
     )

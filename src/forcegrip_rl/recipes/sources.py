@@ -92,7 +92,7 @@ def object_overrides(obj: str) -> dict[str, Any]:
 
 class PolicySource(ABC):
     """A policy that drives the env's worlds. Subclasses set :attr:`info` and :attr:`label` and
-    implement :meth:`make_env` and :meth:`__call__`."""
+    implement :meth:`env_config` and :meth:`__call__`."""
 
     info: dict[str, Any]
     """What the source is, for summaries: e.g. ``{"checkpoint": path, "epoch": 290}``."""
@@ -100,10 +100,14 @@ class PolicySource(ABC):
     """Short human-readable name, for titles."""
 
     @abstractmethod
+    def env_config(self, overrides: Mapping[str, Any]) -> EnvConfig:
+        """The ``EnvConfig`` this policy runs in, with the table ``overrides`` applied (checked)."""
+
     def make_env(
         self, overrides: Mapping[str, Any], num_envs: int, device: torch.device, seed: int
     ) -> ForceGripTransformedEnv:
-        """The env this policy runs in (its ``EnvConfig`` with the table ``overrides`` applied)."""
+        """The env this policy runs in (:meth:`env_config` of ``overrides``)."""
+        return make_env(self.env_config(overrides), num_envs, device, seed)
 
     @abstractmethod
     def __call__(self, td: TensorDictBase) -> TensorDictBase:
@@ -122,7 +126,10 @@ class CheckpointSource(PolicySource):
         self.info = {"checkpoint": self.ckpt["path"], "epoch": self.ckpt["epoch"]}
         self.label = f"checkpoint epoch {self.ckpt['epoch']}"
 
-    def make_env(self, overrides, num_envs, device, seed):
+    def env_config(self, overrides):
+        return env_config(self.cfg.env, overrides)
+
+    def make_env(self, overrides, num_envs, device, seed):  # in the phase of its last trained epoch
         return checkpoint_env(self.cfg, self.ckpt, num_envs, device, seed, overrides)
 
     def __call__(self, td):
@@ -177,14 +184,14 @@ class OnnxSource(PolicySource):
         self.info = {"onnx": str(path), "epoch": layout.get("epoch")}
         self.label = f"ONNX {path.name}"
 
-    def make_env(self, overrides, num_envs, device, seed):
+    def env_config(self, overrides):
         frame = {"flat_observation": True, "flat_frame": self.layout["frame"]}
         if "env" in self.layout:  # the run's env and physics, as the export wrote them
             try:
                 base = EnvConfig.from_dict(self.layout["env"])
             except ValueError as err:
                 raise CheckpointError(f"the layout file's env table is not an env config: {err}") from None
-            return make_env(env_config(EnvConfig.from_dict(frame, base), overrides), num_envs, device, seed)
+            return env_config(EnvConfig.from_dict(frame, base), overrides)
         # a layout written before the export kept the env: the defaults and what the layout says
         env_cfg = dict(frame)
         if "f_max_kgf" in self.layout:
@@ -197,7 +204,7 @@ class OnnxSource(PolicySource):
                 "substeps": c["substeps"],
                 "force_cap": c["force_cap_n"],
             }
-        return make_env(env_config(EnvConfig.from_dict(env_cfg), overrides), num_envs, device, seed)
+        return env_config(EnvConfig.from_dict(env_cfg), overrides)
 
     def __call__(self, td):
         obs = td.get("observation_flat")
@@ -216,8 +223,11 @@ class ScriptedSource(PolicySource):
         self.label = "scripted grip controller"
         self._controller: GripController | None = None
 
+    def env_config(self, overrides):
+        return env_config(EnvConfig(), overrides)
+
     def make_env(self, overrides, num_envs, device, seed):
-        env = make_env(env_config(EnvConfig(), overrides), num_envs, device, seed)
+        env = super().make_env(overrides, num_envs, device, seed)
         self._controller = GripController(self.cfg, num_envs, env.device)
         self._sim = env.base_env.sim
         self._f_max = env.config.f_max

@@ -7,9 +7,9 @@ motion to choose, and Newton's pause / step / reset.
     python -m forcegrip_rl.recipes.view --policy runs/c1/export/policy_epoch000290_unity.onnx --object can
     python -m forcegrip_rl.recipes.view --policy runs/c1 --host 0.0.0.0 --port 8080   # from another machine
 
-One world on the CPU (``--device``), 30 decisions per second of wall time when the machine keeps
-up (the panel shows the rate reached). Moving the slider sets the trigger u the policy sees at the
-next decision (target grip 10 kgf x u). Ctrl-C stops. Needs ``pip install 'forcegrip-rl[view]'``
+One world on the CPU (``--device``), in real time (the policy's decisions per second: 30 by default;
+``--rate``) when the machine keeps up (the panel shows the rate reached). Moving the slider sets the
+trigger u the policy sees at the next decision (target grip 10 kgf x u). Ctrl-C stops. Needs ``pip install 'forcegrip-rl[view]'``
 (viser).
 """
 
@@ -43,7 +43,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--port", type=int_at_least(0, maximum=65535), default=8080, help="port to serve on (0: any free port)"
     )
     parser.add_argument(
-        "--rate", type=float_at_least(0.0), default=30.0, help="decisions per second of wall time (0: flat out)"
+        "--rate",
+        type=float_at_least(0.0),
+        help="decisions per second of wall time (default: real time, the policy's decision rate; 0: flat out)",
     )
     parser.add_argument("--paused", action="store_true", help="start paused")
     parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (one world)")

@@ -30,7 +30,6 @@ import warp as wp
 from torchrl.envs.utils import step_mdp
 
 from forcegrip_rl.assets import load_hand_spec
-from forcegrip_rl.envs import DECISION_HZ
 from forcegrip_rl.recipes.sources import OBJECTS, PolicySource, object_overrides
 from forcegrip_rl.sim import HandConfig
 from forcegrip_rl.sim.hand import add_hand
@@ -70,8 +69,9 @@ class ViewConfig:
     """Random wrist motion (curriculum P3) at start instead of a still wrist."""
     trigger: float = 0.0
     """Trigger u in [0, 1] at start (target grip = f_max * u)."""
-    rate: float = DECISION_HZ
-    """Decisions per second of wall time the loop aims at (30: real time); 0: as fast as it can."""
+    rate: float | None = None
+    """Decisions per second of wall time the loop aims at; None: real time (the policy's own decision
+    rate, 30 for the default physics); 0: as fast as it can."""
     paused: bool = False
     """Start paused (Newton's "Pause" box in the page resumes)."""
     arrow_scale: float = 0.002
@@ -96,8 +96,15 @@ class ViewConfig:
             raise ValueError(f"ViewConfig.obj must be one of {OBJECTS}, got {self.obj!r}")
         if not 0.0 <= self.trigger <= 1.0:
             raise ValueError(f"ViewConfig.trigger must be in [0, 1], got {self.trigger}")
-        if self.rate < 0.0 or self.plot_seconds <= 0.0 or self.panel_every < 1 or self.motion_episode < 1:
-            raise ValueError("ViewConfig: rate >= 0, plot_seconds > 0, panel_every >= 1 and motion_episode >= 1")
+        if (
+            (self.rate is not None and self.rate < 0.0)
+            or self.plot_seconds <= 0.0
+            or self.panel_every < 1
+            or self.motion_episode < 1
+        ):
+            raise ValueError(
+                "ViewConfig: rate None or >= 0, plot_seconds > 0, panel_every >= 1 and motion_episode >= 1"
+            )
         if not 0 <= self.port < 65536:
             raise ValueError(f"ViewConfig.port must be in [0, 65535], got {self.port}")
 
@@ -125,7 +132,9 @@ class LiveViewer:
         """Decisions simulated so far."""
         self.restarts = 0
         """Episodes started by the env itself (the object left the hand)."""
-        self.history: deque[tuple[float, float, float]] = deque(maxlen=max(2, round(c.plot_seconds * DECISION_HZ)))
+        self.hz = 1.0 / source.env_config(object_overrides(c.obj)).sim.decision_dt
+        """The policy's decisions per second of simulated time (the env's ``1 / decision_dt``)."""
+        self.history: deque[tuple[float, float, float]] = deque(maxlen=max(2, round(c.plot_seconds * self.hz)))
         """Last ``plot_seconds`` of decisions: (trigger u seen, target f_max * u [kgf], measured grip [kgf])."""
         self.decision_rate = 0.0
         """Measured decisions per second of wall time (moving average over about a second)."""
@@ -134,13 +143,19 @@ class LiveViewer:
         self.viewer = newton.viewer.ViewerViser(
             host=c.host, port=c.port, paused=c.paused, label="ForceGrip", verbose=False
         )
-        self._display_model()
-        self.obj = c.obj
-        self._build_env(c.obj)
-        self._setup_panel()
-        self.viewer.set_reset_callback(self.request_reset)
-        self._aim_camera()
-        self._draw()
+        try:
+            self._display_model()
+            self.obj = c.obj
+            self._build_env(c.obj)
+            self._setup_panel()
+            self.viewer.set_reset_callback(self.request_reset)
+            self._aim_camera()
+            self._draw()
+        except BaseException:  # a failed start leaves no web server (nor env) behind
+            self.viewer.close()
+            if getattr(self, "env", None) is not None:
+                self.env.close()
+            raise
 
     # ------------------------------------------------------------------ public controls
     @property
@@ -288,7 +303,7 @@ class LiveViewer:
     def _follow(self, reset: bool = False) -> None:
         """Move the displayed frame's origin towards the wrist (``camera.follow_s``), or onto it."""
         wrist = self.sim.wrist_pos_w[0].detach().double().cpu()
-        gain = 1.0 if reset else follow_gain(self.cfg.camera, 1.0 / DECISION_HZ)
+        gain = 1.0 if reset else follow_gain(self.cfg.camera, 1.0 / self.hz)
         self.origin = wrist.clone() if reset else self.origin + gain * (wrist - self.origin)
         """The world point shown at the page's origin [m] (float64, CPU): the wrist's position at the
         episode's start, then following it with ``camera.follow_s``."""
@@ -319,7 +334,7 @@ class LiveViewer:
 
     def _draw(self) -> None:
         v, s = self.viewer, self.sim
-        v.begin_frame(self.decisions / DECISION_HZ)
+        v.begin_frame(self.decisions / self.hz)
         origin = self.origin.float()  # shown at the world origin (it follows the wrist's position)
         self._hand_q.copy_(wp.to_torch(s.body_q_array)[0, : self._hand_q.shape[0]])
         self._hand_q[:, :3] -= origin
@@ -364,17 +379,18 @@ class LiveViewer:
         grip = self.history[-1][2] if self.history else float(self.sim.grip_kgf[0])
         self._readout.content = (
             f"target **{self.f_max * u:.1f} kgf** &nbsp; grip **{grip:.1f} kgf**  \n"
-            f"{self.decision_rate:.1f} decisions/s (real time: {DECISION_HZ:g}) &nbsp; restarts {self.restarts}"
+            f"{self.decision_rate:.1f} decisions/s (real time: {self.hz:g}) &nbsp; restarts {self.restarts}"
         )
         if len(self.history) >= 2:
             h = np.asarray(self.history, dtype=np.float64)
-            t = (self.decisions - len(h) + np.arange(len(h))) / DECISION_HZ
+            t = (self.decisions - len(h) + np.arange(len(h))) / self.hz
             self._plot.data = (t, h[:, 1], h[:, 2])
 
     def run(self, decisions: int | None = None) -> None:
         """Simulate and draw until :meth:`stop` (or ``decisions`` decisions, or the viewer closes),
-        at ``cfg.rate`` decisions per second of wall time when the machine keeps up."""
-        period = 1.0 / self.cfg.rate if self.cfg.rate > 0 else 0.0
+        at ``cfg.rate`` decisions per second of wall time (default: real time) when the machine keeps up."""
+        rate = self.hz if self.cfg.rate is None else self.cfg.rate
+        period = 1.0 / rate if rate > 0 else 0.0
         start, last = self.decisions, None
         deadline = time.perf_counter()
         while not self._stop.is_set() and self.viewer.is_running():
@@ -390,6 +406,8 @@ class LiveViewer:
             else:  # paused: a new object or episode asked for in the page still takes effect
                 last = None
                 self._apply_requests()
+                if not period:  # flat out but paused: redraw at real time, not in a busy loop
+                    time.sleep(1.0 / self.hz)
             self._draw()
             if period:  # a decision every period on average; a late one is not caught up on
                 deadline = max(deadline + period, time.perf_counter() - period)

@@ -13,6 +13,7 @@ to an MP4 (imageio-ffmpeg) or GIF (Pillow) file and to PNG key frames.
 
 from __future__ import annotations
 
+import glob
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -47,6 +48,9 @@ class ReplayConfig:
     """Length of a contact-force arrow per newton [m/N] (1 kgf: about 2 cm)."""
     min_arrow_force: float = 0.05
     """Forces below this are not drawn [N]."""
+    hidden_depth: float = 0.004
+    """An arrow whose tip lies this much [m] behind the surface the camera sees at its pixel (e.g. a
+    palm collider behind the object) is drawn thin and pale, as hidden."""
     shadows: bool = True
     """Shadows of a light fixed to the camera (up and to the left of it)."""
     background: tuple[int, int, int] = (236, 238, 242)
@@ -63,8 +67,8 @@ class ReplayConfig:
                 f"ReplayConfig: width ({self.width}) and height + trace_height ({self.height + self.trace_height}) "
                 "must be multiples of 16"
             )
-        if self.arrow_scale < 0.0 or self.min_arrow_force < 0.0 or self.gif_every < 1:
-            raise ValueError("ReplayConfig: arrow_scale and min_arrow_force must be >= 0, gif_every >= 1")
+        if self.arrow_scale < 0.0 or self.min_arrow_force < 0.0 or self.hidden_depth < 0.0 or self.gif_every < 1:
+            raise ValueError("ReplayConfig: arrow_scale, min_arrow_force and hidden_depth must be >= 0, gif_every >= 1")
 
 
 def _font(size: int) -> ImageFont.ImageFont:
@@ -99,6 +103,7 @@ class ReplayRenderer:
         self._fov = math.radians(c.camera.fov_deg)
         self._rays = SensorCamera.compute_camera_rays_pinhole(c.width, c.height, camera_fov=self._fov, device=dev)
         self._color = self._camera.allocate_image_color(1, c.width, c.height)
+        self._depth = self._camera.allocate_image_depth_forward(1, c.width, c.height)
         self._world_index = wp.array([world], dtype=wp.int32, device=dev)
         self.anchor()
 
@@ -112,10 +117,10 @@ class ReplayRenderer:
         light /= np.linalg.norm(light)
         self._camera.create_default_light(enable_shadows=self.cfg.shadows, direction=wp.vec3f(*light.tolist()))
 
-    def follow(self, dt: float = 1.0 / DECISION_HZ) -> None:
+    def follow(self, dt: float | None = None) -> None:
         """Move the viewpoint towards the wrist's current position as ``cfg.camera.follow_s`` says
-        for ``dt`` [s] (call once per decision)."""
-        gain = follow_gain(self.cfg.camera, dt)
+        for ``dt`` [s] (default: one decision of the simulator; call once per decision)."""
+        gain = follow_gain(self.cfg.camera, self.sim.cfg.decision_dt if dt is None else dt)
         if gain:
             self._ref_pos += gain * (self.sim.wrist_pos_w[self.world].detach().double().cpu() - self._ref_pos)
             self._place()
@@ -143,7 +148,12 @@ class ReplayRenderer:
         s, c = self.sim, self.cfg
         s.model.bvh_refit_shapes(s.state_0)
         self._camera.update(
-            s.state_0, self._transform, self._rays, color_image=self._color, world_indices=self._world_index
+            s.state_0,
+            self._transform,
+            self._rays,
+            color_image=self._color,
+            forward_depth_image=self._depth,
+            world_indices=self._world_index,
         )
         rgba = self._color.numpy()[0].view(np.uint8).reshape(c.height, c.width, 4)
         image = Image.fromarray(rgba[..., :3].copy())
@@ -157,13 +167,16 @@ class ReplayRenderer:
             return
         p0, ok0 = self.project(starts[keep])
         p1, ok1 = self.project(tips[keep])
-        color = tuple(int(255 * v) for v in ARROW_COLOR)
-        for a, b, ok in zip(p0, p1, ok0 & ok1):
+        hidden = self._behind_surface(tips[keep], p1)
+        shown = tuple(int(255 * v) for v in ARROW_COLOR)
+        pale = tuple(int(255 * (0.35 * v + 0.65)) for v in ARROW_COLOR)
+        for a, b, ok, behind in zip(p0, p1, ok0 & ok1, hidden):
             if not ok:
                 continue
+            color = pale if behind else shown
             d = b - a
             length = float(np.hypot(*d))
-            draw.line([tuple(a), tuple(b)], fill=color, width=3)
+            draw.line([tuple(a), tuple(b)], fill=color, width=2 if behind else 3)
             if length < 1.0:
                 continue
             u = d / length
@@ -172,14 +185,26 @@ class ReplayRenderer:
             base = b - head * u
             draw.polygon([tuple(b), tuple(base + 0.5 * head * n), tuple(base - 0.5 * head * n)], fill=color)
 
+    def _behind_surface(self, points: np.ndarray, pixels: np.ndarray) -> np.ndarray:
+        """(K,) whether world points (K, 3) [m] lie more than ``cfg.hidden_depth`` behind the surface
+        the last render saw at their pixels (K, 2) (planar depth; no surface there: not hidden)."""
+        h, w = self.cfg.height, self.cfg.width
+        surface = self._depth.numpy()[0]
+        x = np.clip(pixels[:, 0].astype(int), 0, w - 1)
+        y = np.clip(pixels[:, 1].astype(int), 0, h - 1)
+        seen = surface[y, x]
+        depth = -((points - self._eye) @ self._rot)[:, 2]
+        return (seen > 0.0) & np.isfinite(seen) & (depth > seen + self.cfg.hidden_depth)
+
 
 class TraceStrip:
     """The strip under a frame: target ``f_max * u`` (dashed, dark) and measured grip (red) [kgf]
     against time over the whole replay, drawn up to the current decision, restarts marked (pink),
     and the current values above."""
 
-    def __init__(self, width: int, height: int, decisions: int, f_max: float):
+    def __init__(self, width: int, height: int, decisions: int, f_max: float, decision_hz: float = DECISION_HZ):
         self.width, self.height, self.decisions, self.f_max = width, height, max(decisions, 2), f_max
+        self.hz = decision_hz
         self._font = _font(13)
         self._small = _font(11)
         self._left, self._top, self._bottom = 40, 24, 16
@@ -201,9 +226,9 @@ class TraceStrip:
             (x0, y), (x1, _) = self._xy(np.array([0.0, self.decisions - 1.0]), np.array([kgf, kgf]))
             d.line([(x0, y), (x1, y)], fill=grid, width=1)
             d.text((self._left - 4, y), f"{kgf:g}", fill=(90, 90, 90), font=self._small, anchor="rm")
-        seconds = (self.decisions - 1) / DECISION_HZ
+        seconds = (self.decisions - 0.5) / self.hz  # a whole second within half a decision of the end is labelled
         for s in range(int(seconds) + 1):
-            (x, y), _ = self._xy(np.array([s * DECISION_HZ, 0.0]), np.zeros(2))
+            (x, y), _ = self._xy(np.array([min(s * self.hz, self.decisions - 1.0), 0.0]), np.zeros(2))
             d.text((x, y + 2), f"{s}s", fill=(90, 90, 90), font=self._small, anchor="mt")
         t = np.arange(len(trigger), dtype=np.float64)
         for r in restarts:
@@ -222,7 +247,7 @@ class TraceStrip:
             d.line([(x, y0), (x, y1)], fill=(150, 150, 150), width=1)
             x = self._left
             for text, color in (
-                (f"t {t[-1] / DECISION_HZ:4.2f} s", (90, 90, 90)),
+                (f"t {t[-1] / self.hz:4.2f} s", (90, 90, 90)),
                 (f"u {trigger[-1]:.2f}", (90, 90, 90)),
                 (f"target {target[-1]:4.1f} kgf", (40, 40, 40)),
                 (f"grip {grip[-1]:4.1f} kgf", tuple(int(255 * v) for v in ARROW_COLOR)),
@@ -233,14 +258,15 @@ class TraceStrip:
 
 
 class _VideoWriter:
-    """Frames to an MP4 (imageio-ffmpeg, H.264, 30 frames/s) or GIF (Pillow, every ``every``-th frame)."""
+    """Frames to an MP4 (imageio-ffmpeg, H.264, ``fps`` frames/s) or GIF (Pillow, every ``every``-th
+    frame, in real time)."""
 
-    def __init__(self, path: Path, every: int):
+    def __init__(self, path: Path, every: int, fps: float):
         self.path, self.format = path, path.suffix.lower().lstrip(".")
         if self.format not in VIDEO_FORMATS:
             raise ValueError(f"video file must end in one of {['.' + f for f in VIDEO_FORMATS]}, got {path.name}")
         path.parent.mkdir(parents=True, exist_ok=True)
-        self._every, self._count, self._frames, self._writer = every, 0, [], None
+        self._every, self._count, self._frames, self._writer, self._fps = every, 0, [], None, fps
         if self.format == "mp4":
             try:
                 import imageio.v2 as imageio
@@ -248,7 +274,7 @@ class _VideoWriter:
             except ImportError as err:
                 raise ImportError(f"MP4 videos need imageio-ffmpeg: pip install 'forcegrip-rl[view]' ({err})") from err
             self._writer = imageio.get_writer(
-                path, fps=DECISION_HZ, codec="libx264", quality=6, pixelformat="yuv420p", ffmpeg_log_level="error"
+                path, fps=fps, codec="libx264", quality=6, pixelformat="yuv420p", ffmpeg_log_level="error"
             )
 
     def append(self, frame: np.ndarray) -> None:
@@ -258,12 +284,14 @@ class _VideoWriter:
             self._frames.append(Image.fromarray(frame).quantize(128, method=Image.Quantize.FASTOCTREE, dither=0))
         self._count += 1
 
-    def close(self) -> None:
+    def close(self) -> bool:
+        """Finish the file; whether it was written (a GIF of no frame is not)."""
         if self._writer is not None:
             self._writer.close()
         elif self._frames:
-            duration = round(1000.0 * self._every / DECISION_HZ)
+            duration = round(1000.0 * self._every / self._fps)
             self._frames[0].save(self.path, save_all=True, append_images=self._frames[1:], duration=duration, loop=0)
+        return self._writer is not None or bool(self._frames)
 
 
 class ReplayRecorder:
@@ -277,6 +305,9 @@ class ReplayRecorder:
         video: ``.mp4`` or ``.gif`` file to write, or None.
         keyframes: PNG frames to write at evenly spaced decisions (first and last included).
         keyframe_stem: the PNGs are ``<stem>_frameNNNN.png`` (NNNN: the decision); needed if keyframes > 0.
+            Such files of an earlier replay are removed at construction (a replay's frames replace its own).
+        The video's frame rate and the strip's time axis are the simulator's decisions
+        (``sim.cfg.decision_dt``).
         cfg: the look; world: the world shown.
     """
 
@@ -298,13 +329,19 @@ class ReplayRecorder:
         self.world = world
         """The world shown."""
         self.renderer = ReplayRenderer(sim, self.cfg, world)
+        hz = 1.0 / sim.cfg.decision_dt
         self.strip = (
-            TraceStrip(self.cfg.width, self.cfg.trace_height, decisions, f_max) if self.cfg.trace_height else None
+            TraceStrip(self.cfg.width, self.cfg.trace_height, decisions, f_max, hz) if self.cfg.trace_height else None
         )
-        self._video = _VideoWriter(Path(video), self.cfg.gif_every) if video is not None else None
+        self._video = _VideoWriter(Path(video), self.cfg.gif_every, hz) if video is not None else None
         count = min(keyframes, decisions)
         self._keys = set(np.linspace(0, decisions - 1, count).round().astype(int).tolist()) if count else set()
         self._stem = keyframe_stem
+        if keyframe_stem is not None:  # an earlier replay's key frames of this stem are replaced, not mixed in
+            for old in Path(keyframe_stem).parent.glob(
+                f"{glob.escape(Path(keyframe_stem).name)}_frame[0-9][0-9][0-9][0-9].png"
+            ):
+                old.unlink(missing_ok=True)
         self.trigger: list[float] = []
         self.grip: list[float] = []
         self.restarts: list[int] = []
@@ -338,7 +375,7 @@ class ReplayRecorder:
     def close(self) -> list[Path]:
         """Finish the video; the files written (key frames, then the video)."""
         if self._video is not None:
-            self._video.close()
-            self.files.append(self._video.path)
+            if self._video.close():
+                self.files.append(self._video.path)
             self._video = None
         return self.files
