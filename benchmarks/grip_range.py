@@ -165,7 +165,7 @@ def pinch(
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--worlds", type=int, default=16, help="worlds per object set")
     p.add_argument("--device", default="cpu")
     p.add_argument("--seed", type=int, default=0)

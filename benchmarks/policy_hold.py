@@ -84,7 +84,7 @@ def staircase(policy, args, obj: str, steps_per_level: int = 11) -> dict:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--policy", default="scripted", help="checkpoint, run directory, .onnx or 'scripted'")
     p.add_argument("--objects", nargs="+", default=["random", "can"], help="play's --object values")
     p.add_argument("--protocols", nargs="+", default=["levels", "staircase"], choices=["levels", "staircase"])

@@ -1,9 +1,9 @@
 """Recipe configuration: files, overrides, validation errors, device defaults (no env needed)."""
 
+import tomllib
 from pathlib import Path
 
 import pytest
-import tomllib
 import torch
 
 from forcegrip_rl.envs import EnvConfig

@@ -32,12 +32,12 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-import tomllib
 import torch
 
 from forcegrip_rl.config_loader import ConfigError, from_dict, to_dict

@@ -38,9 +38,11 @@ def _without_proximity_reward(run_dir: Path) -> bool:
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m forcegrip_rl.recipes.curves", description=__doc__.split("\n\n")[0])
     p.add_argument("runs", nargs="+", help="run directories (each holds log.csv)")
-    p.add_argument("--out", default="training_curves.png", help="output PNG")
+    p.add_argument("--out", default="training_curves.png", help="output PNG (default: %(default)s)")
     p.add_argument("--column", default="reward", help="log.csv column to plot (default: reward)")
-    p.add_argument("--smooth", type=int_at_least(1), default=10, help="moving-average window [epochs]")
+    p.add_argument(
+        "--smooth", type=int_at_least(1), default=10, help="moving-average window [epochs] (default: %(default)s)"
+    )
     args = p.parse_args(argv)
     logs, scale = {}, {}
     try:

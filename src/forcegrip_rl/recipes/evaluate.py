@@ -276,7 +276,9 @@ def _out_dir(args: argparse.Namespace) -> Path:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m forcegrip_rl.recipes.evaluate", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m forcegrip_rl.recipes.evaluate", description=__doc__.split("\n\n")[0]
+    )
     parser.add_argument("--checkpoint", required=True, help="checkpoint file or run directory (its latest checkpoint)")
     parser.add_argument(
         "--episodes",
@@ -287,7 +289,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--num-envs", type=int_at_least(1), help="parallel envs in Table 2 mode (default: min(episodes, training envs))"
     )
     parser.add_argument("--device", default="auto", help="auto, cpu, cuda or cuda:N")
-    parser.add_argument("--seed", type=int, default=12345, help="env and policy seed")
+    parser.add_argument("--seed", type=int, default=12345, help="env and policy seed (default: %(default)s)")
     parser.add_argument("--stochastic", action="store_true", help="sample actions instead of the deterministic policy")
     parser.add_argument(
         "--set",
@@ -313,17 +315,28 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     parser.add_argument("--can-squeeze", action="store_true", help="run the can-squeeze study instead of Table 2")
     parser.add_argument(
-        "--levels", type=int_at_least(2), default=11, help="can squeeze: trigger levels, evenly spaced in [0, 1]"
+        "--levels",
+        type=int_at_least(2),
+        default=11,
+        help="can squeeze: trigger levels, evenly spaced in [0, 1] (default: %(default)s)",
     )
     parser.add_argument(
-        "--settle-steps", type=int_at_least(0), default=30, help="can squeeze: decisions skipped per episode"
+        "--settle-steps",
+        type=int_at_least(0),
+        default=30,
+        help="can squeeze: decisions skipped per episode (default: %(default)s)",
     )
     parser.add_argument(
         "--video",
         choices=VIDEO_FORMATS,
         help="render the first episode of env 0 (can squeeze: of the top level) to <mode>_<checkpoint>_video.gif|mp4",
     )
-    parser.add_argument("--keyframes", type=int_at_least(0), default=4, help="with --video: PNG frames of that episode")
+    parser.add_argument(
+        "--keyframes",
+        type=int_at_least(0),
+        default=4,
+        help="with --video: PNG frames of that episode (default: %(default)s)",
+    )
     parser.add_argument("--out", help="output directory (default: <run dir>/eval)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_verbose(parser)

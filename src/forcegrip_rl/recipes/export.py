@@ -4,7 +4,7 @@
     python -m forcegrip_rl.recipes.export --checkpoint runs/c1/checkpoints/epoch_000290.pt --out policy.onnx
     python -m forcegrip_rl.recipes.export --checkpoint runs/c1 --format mlagents
 
-``--format plain`` (default) writes ``policy.onnx`` (input "observation_flat" (batch, 3023) float32,
+``--format plain`` (default) writes ``<run>/export/policy_epochNNNNNN_<frame>.onnx`` (input "observation_flat" (batch, 3023) float32,
 output "action" (batch, 23) in [-1, 1]; normalizer and deterministic action inside, opset 15 for
 Unity Sentis). ``--format mlagents`` writes the file the authors' Unity demo loads through ML-Agents
 2.3 / Barracuda (input "obs_0", constant outputs, actions in degrees, opset 9) and, next to it,
@@ -120,9 +120,12 @@ def check_onnx(path: str | Path, policy: FlatPolicy | MLAgentsPolicy, batch: int
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m forcegrip_rl.recipes.export", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(prog="python -m forcegrip_rl.recipes.export", description=__doc__.split("\n\n")[0])
     parser.add_argument("--checkpoint", required=True, help="checkpoint file or run directory (its latest checkpoint)")
-    parser.add_argument("--out", help="output .onnx path (default: <run dir>/export/policy_epochNNNNNN_<frame>.onnx)")
+    parser.add_argument(
+        "--out",
+        help="output .onnx path (default: <run dir>/export/policy_epochNNNNNN_<frame>.onnx; _mlagents for --format mlagents)",
+    )
     parser.add_argument(
         "--format",
         choices=EXPORT_FORMATS,

@@ -283,17 +283,24 @@ def _out_dir(args: argparse.Namespace) -> Path:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m forcegrip_rl.recipes.play", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(prog="python -m forcegrip_rl.recipes.play", description=__doc__.split("\n\n")[0])
     parser.add_argument(
         "--policy", required=True, help="checkpoint file, run directory, exported .onnx, or 'scripted' (no training)"
     )
     parser.add_argument(
-        "--profile", default="ramp", help=f"{', '.join(PROFILES)}, or a file of trigger values (one per decision)"
+        "--profile",
+        default="ramp",
+        help=f"{', '.join(PROFILES)}, or a file of trigger values (one per decision) (default: %(default)s)",
     )
     parser.add_argument(
-        "--seconds", type=float_at_least(0.0, strict=True), default=10.0, help="length of a named profile [s]"
+        "--seconds",
+        type=float_at_least(0.0, strict=True),
+        default=10.0,
+        help="length of a named profile [s] (default: %(default)s)",
     )
-    parser.add_argument("--worlds", type=int_at_least(1), default=4, help="worlds (hands) played side by side")
+    parser.add_argument(
+        "--worlds", type=int_at_least(1), default=4, help="worlds (hands) played side by side (default: %(default)s)"
+    )
     parser.add_argument(
         "--object",
         dest="obj",
@@ -306,10 +313,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--settle",
         type=float_at_least(0.0),
         default=1.0,
-        help="seconds left out of the summary (hold, first grasp)",
+        help="seconds left out of the summary (hold, first grasp) (default: %(default)s)",
     )
     parser.add_argument("--device", default="auto", help="auto, cpu, cuda or cuda:N")
-    parser.add_argument("--seed", type=int, default=7)
+    parser.add_argument("--seed", type=int, default=7, help="env seed (default: %(default)s)")
     parser.add_argument("--frame", choices=FRAMES, help="observation frame of an .onnx without its .onnx.json")
     parser.add_argument("--video", choices=VIDEO_FORMATS, help="render world 0 to play_<profile>.gif or .mp4")
     parser.add_argument(

@@ -754,7 +754,10 @@ def build_parser() -> argparse.ArgumentParser:
         "file in it, which must be the newest); uses the checkpoint's config, --set still applies",
     )
     parser.add_argument(
-        "--stop-at", type=int_at_least(1), metavar="EPOCH", help="stop (with a checkpoint) after this many epochs"
+        "--stop-at",
+        type=int_at_least(1),
+        metavar="EPOCH",
+        help="stop (with a checkpoint) when the run reaches this epoch (counted from the run's start, not this call's)",
     )
     parser.add_argument(
         "--max-minutes",

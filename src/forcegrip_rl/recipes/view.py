@@ -29,18 +29,26 @@ __all__ = ["main"]
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m forcegrip_rl.recipes.view", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(prog="python -m forcegrip_rl.recipes.view", description=__doc__.split("\n\n")[0])
     parser.add_argument(
         "--policy", required=True, help="checkpoint file, run directory, exported .onnx, or 'scripted' (no training)"
     )
     parser.add_argument("--object", dest="obj", default="random", choices=OBJECTS, help="object at start")
     parser.add_argument("--wrist-motion", action="store_true", help="start with random wrist motion (P3)")
     parser.add_argument(
-        "--trigger", type=float_at_least(0.0, maximum=1.0), default=0.0, help="trigger u in [0, 1] at start"
+        "--trigger",
+        type=float_at_least(0.0, maximum=1.0),
+        default=0.0,
+        help="trigger u in [0, 1] at start (default: %(default)s)",
     )
-    parser.add_argument("--host", default="127.0.0.1", help="address to serve on (0.0.0.0: every interface)")
     parser.add_argument(
-        "--port", type=int_at_least(0, maximum=65535), default=8080, help="port to serve on (0: any free port)"
+        "--host", default="127.0.0.1", help="address to serve on (0.0.0.0: every interface) (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--port",
+        type=int_at_least(0, maximum=65535),
+        default=8080,
+        help="port to serve on (0: any free port) (default: %(default)s)",
     )
     parser.add_argument(
         "--rate",
@@ -48,7 +56,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="decisions per second of wall time (default: real time, the policy's decision rate; 0: flat out)",
     )
     parser.add_argument("--paused", action="store_true", help="start paused")
-    parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (one world)")
+    parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (one world) (default: %(default)s)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--frame", choices=FRAMES, help="observation frame of an .onnx without its .onnx.json")
     add_verbose(parser)
