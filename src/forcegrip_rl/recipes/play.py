@@ -73,8 +73,9 @@ def trigger_profile(profile: str, decisions: int, decision_hz: float = DECISION_
 
 def file_profile(profile: str | Path) -> torch.Tensor:
     """(T,) float64 trigger values in [0, 1] of a text/CSV file, one per decision: its first column,
-    or under a header row (a first row that is not all numbers; names compared without case, quotes
-    or a byte-order mark) the column named "trigger", which a header of several columns must have.
+    or under a header row (a first row whose first cell is not a number; names compared without
+    case, quotes or a byte-order mark) the column named "trigger", which a header of several columns
+    must have.
     A file with a "world" column (``play``'s own CSV) gives the rows of its first world. Blank rows
     and rows starting with "#" are skipped. A ValueError names the file and row of anything else."""
     path = Path(profile)
@@ -94,7 +95,7 @@ def file_profile(profile: str | Path) -> torch.Tensor:
             continue
         if header is None and not values:
             try:
-                [float(c) for c in cells]
+                float(cells[0])
             except ValueError:  # the first row holds column names
                 header = [c.lower() for c in cells]
                 if "trigger" in header:
