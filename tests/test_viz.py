@@ -109,8 +109,12 @@ def test_replay_frames_change_when_the_fingers_move(tmp_path):
     assert _changed(view[2], view[3]) < 0.01  # still fingers: (almost) the same picture
     assert _changed(view[3], view[-1]) > 0.05  # closed fingers: another picture
     assert _changed(frames[3][cfg.height :], frames[-1][cfg.height :]) > 0.005  # the trace grew
-    # the contact-force arrows are drawn where the sensor reports a force
-    red = lambda img: int(((img[..., 0] > 180) & (img[..., 1] < 90) & (img[..., 2] < 90)).sum())
+
+    # the contact-force arrows are drawn where the sensor reports a force (red, or pale red where hidden)
+    def red(img):
+        r, g, b = img.astype(int).transpose(2, 0, 1)
+        return int(((r > 180) & (r - g > 55) & (r - b > 55)).sum())
+
     before = rec.renderer.render()
     sim.contact_force[0, 10] = torch.tensor([0.0, 20.0, 0.0])
     assert red(rec.renderer.render()) > red(before) + 20
@@ -136,7 +140,7 @@ def test_replay_arrows_are_drawn_where_the_camera_sees_the_scene():
     seen = [(int(y), int(x)) for x, y in pixels if 0 <= x < frame.shape[1] and 0 <= y < frame.shape[0]]
     background = np.asarray(renderer.cfg.background)
     assert len(seen) >= 15 and all(np.abs(frame[p] - background).max() > 30 for p in seen)  # on the hand or object
-    sim.contact_force[0, 10] = torch.tensor([0.0, 20.0, 0.0])
+    sim.contact_force[0, 10] = torch.tensor([0.0, -20.0, 0.0])  # pushed towards the palm side, the camera's
     starts, tips, _ = force_arrows(sim, 0, renderer.cfg.arrow_scale)
     pixels, _ = renderer.project(0.5 * (starts[10] + tips[10])[None])
     r, g, b = renderer.render()[int(pixels[0, 1]), int(pixels[0, 0])].astype(int)
@@ -155,7 +159,7 @@ def test_replay_arrows_behind_the_object_are_drawn_pale():
         for v in (spec.capsule_start, spec.capsule_end)
     ]
     centre = sim.object_pos_w[0].double()
-    full, pale = [], []
+    full, pale, inside_own = [], [], []
     for k in range(len(spec.capsule_names)):  # a 5 N push on collider k, away from the object's centre
         a, b = ends[0][k], ends[1][k]
         away = a + ((centre - a) @ (b - a) / ((b - a) @ (b - a))).clamp(0, 1) * (b - a) - centre
@@ -171,7 +175,15 @@ def test_replay_arrows_behind_the_object_are_drawn_pale():
             pale.append(k)
         if plain[ty, tx, 2] > plain[ty, tx, 0] + 40:  # its contact lies behind the (blue) object: pale
             assert k in pale, (k, spec.capsule_names[k], (r, g, bl))
-    assert len(full) >= 2 and len(pale) >= 6, (full, pale)  # fingertips in front: full red
+        mid = 0.5 * (starts[k] + tips[k])
+        behind = -((mid - renderer._eye) @ renderer._rot)[2] > renderer._depth.numpy()[0][my, mx] + 0.004
+        if behind and renderer._shape.numpy()[0][my, mx] == sim.capsule_shape_rows[k]:
+            inside_own.append((k, mid, pixels[1]))  # behind its own collider only
+    assert len(full) >= 2 and len(pale) >= 6 and inside_own, (full, pale, inside_own)
+    k, mid, pixel = inside_own[0]  # an arrow leaves its own collider: hidden by any other shape, not by that
+    own = np.array([sim.capsule_shape_rows[k]])
+    assert not renderer._behind_surface(mid[None], pixel[None], own)[0]
+    assert renderer._behind_surface(mid[None], pixel[None], own + 1)[0]
 
 
 def test_replay_config_rejects_sizes_codecs_cannot_take():

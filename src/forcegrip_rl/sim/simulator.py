@@ -523,6 +523,12 @@ class HandSimulator:
 
     # ------------------------------------------------------------------ views
     @property
+    def capsule_shape_rows(self) -> tuple[int, ...]:
+        """Shape index of each hand collider within a world, in the sensors' collider order (world
+        w's is ``w * shapes_per_world + row``)."""
+        return tuple(self._capsules)
+
+    @property
     def object_shape_row(self) -> int:
         """Shape index of the object's collider within a world (world w's is
         ``w * shapes_per_world + object_shape_row``)."""

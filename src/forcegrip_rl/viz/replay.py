@@ -49,8 +49,8 @@ class ReplayConfig:
     min_arrow_force: float = 0.05
     """Forces below this are not drawn [N]."""
     hidden_depth: float = 0.004
-    """An arrow whose tip lies this much [m] behind the surface the camera sees at its pixel (e.g. a
-    palm collider behind the object) is drawn thin and pale, as hidden."""
+    """A piece of an arrow that lies this much [m] behind the surface the camera sees at its pixel
+    (e.g. the arrow of a palm collider behind the object) is drawn thin and pale, as hidden."""
     shadows: bool = True
     """Shadows of a light fixed to the camera (up and to the left of it)."""
     background: tuple[int, int, int] = (236, 238, 242)
@@ -104,6 +104,8 @@ class ReplayRenderer:
         self._rays = SensorCamera.compute_camera_rays_pinhole(c.width, c.height, camera_fov=self._fov, device=dev)
         self._color = self._camera.allocate_image_color(1, c.width, c.height)
         self._depth = self._camera.allocate_image_depth_forward(1, c.width, c.height)
+        self._shape = self._camera.allocate_image_shape_index(1, c.width, c.height)
+        self._collider_shapes = world * sim.shapes_per_world + np.asarray(sim.capsule_shape_rows)
         self._world_index = wp.array([world], dtype=wp.int32, device=dev)
         self.anchor()
 
@@ -153,6 +155,7 @@ class ReplayRenderer:
             self._rays,
             color_image=self._color,
             forward_depth_image=self._depth,
+            shape_index_image=self._shape,
             world_indices=self._world_index,
         )
         rgba = self._color.numpy()[0].view(np.uint8).reshape(c.height, c.width, 4)
@@ -160,41 +163,54 @@ class ReplayRenderer:
         self._draw_arrows(ImageDraw.Draw(image))
         return np.asarray(image)
 
-    def _draw_arrows(self, draw: ImageDraw.ImageDraw) -> None:
+    def _draw_arrows(self, draw: ImageDraw.ImageDraw, pieces: int = 12) -> None:
+        """The contact-force arrows over the last render, each shaft in ``pieces`` pieces depth-tested
+        against it (a piece behind a surface of another shape than its own collider, which the arrow
+        crosses from the contact out, is thin and pale; the head as the piece at the tip)."""
         starts, tips, mag = force_arrows(self.sim, self.world, self.cfg.arrow_scale)
         keep = mag >= max(self.cfg.min_arrow_force, 1e-6)
         if not keep.any():
             return
-        p0, ok0 = self.project(starts[keep])
-        p1, ok1 = self.project(tips[keep])
-        hidden = self._behind_surface(tips[keep], p1)
+        starts, tips, own = starts[keep], tips[keep], self._collider_shapes[keep]
+        f = np.linspace(0.0, 1.0, pieces + 1)
+        points = starts[:, None] + f[None, :, None] * (tips - starts)[:, None]  # (K, pieces + 1, 3)
+        flat, ok = self.project(points.reshape(-1, 3))
+        pixels, ok = flat.reshape(len(starts), pieces + 1, 2), ok.reshape(len(starts), pieces + 1).all(1)
+        middles = 0.5 * (points[:, 1:] + points[:, :-1]).reshape(-1, 3)
+        hidden = self._behind_surface(middles, self.project(middles)[0], np.repeat(own, pieces))
+        hidden = hidden.reshape(len(starts), pieces)
         shown = tuple(int(255 * v) for v in ARROW_COLOR)
         pale = tuple(int(255 * (0.35 * v + 0.65)) for v in ARROW_COLOR)
-        for a, b, ok, behind in zip(p0, p1, ok0 & ok1, hidden):
-            if not ok:
+        for px, visible, behind in zip(pixels, ok, hidden):
+            if not visible:
                 continue
-            color = pale if behind else shown
+            for i in range(pieces):
+                draw.line(
+                    [tuple(px[i]), tuple(px[i + 1])], fill=pale if behind[i] else shown, width=2 if behind[i] else 3
+                )
+            a, b = px[0], px[-1]
             d = b - a
             length = float(np.hypot(*d))
-            draw.line([tuple(a), tuple(b)], fill=color, width=2 if behind else 3)
             if length < 1.0:
                 continue
             u = d / length
             head = min(9.0, 0.5 * length + 3.0)
             n = np.array([-u[1], u[0]])
             base = b - head * u
+            color = pale if behind[-1] else shown
             draw.polygon([tuple(b), tuple(base + 0.5 * head * n), tuple(base - 0.5 * head * n)], fill=color)
 
-    def _behind_surface(self, points: np.ndarray, pixels: np.ndarray) -> np.ndarray:
+    def _behind_surface(self, points: np.ndarray, pixels: np.ndarray, own: np.ndarray) -> np.ndarray:
         """(K,) whether world points (K, 3) [m] lie more than ``cfg.hidden_depth`` behind the surface
-        the last render saw at their pixels (K, 2) (planar depth; no surface there: not hidden)."""
+        the last render saw at their pixels (K, 2) (planar depth), that surface not being of the
+        points' own shapes ``own`` (K,) (no surface there: not hidden)."""
         h, w = self.cfg.height, self.cfg.width
-        surface = self._depth.numpy()[0]
         x = np.clip(pixels[:, 0].astype(int), 0, w - 1)
         y = np.clip(pixels[:, 1].astype(int), 0, h - 1)
-        seen = surface[y, x]
+        seen = self._depth.numpy()[0][y, x]
+        other = self._shape.numpy()[0][y, x].astype(np.int64) != own
         depth = -((points - self._eye) @ self._rot)[:, 2]
-        return (seen > 0.0) & np.isfinite(seen) & (depth > seen + self.cfg.hidden_depth)
+        return other & (seen > 0.0) & np.isfinite(seen) & (depth > seen + self.cfg.hidden_depth)
 
 
 class TraceStrip:
