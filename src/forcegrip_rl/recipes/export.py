@@ -4,9 +4,9 @@
     python -m forcegrip_rl.recipes.export --checkpoint runs/c1/checkpoints/epoch_000290.pt --out policy.onnx
     python -m forcegrip_rl.recipes.export --checkpoint runs/c1 --format mlagents
 
-``--format plain`` (default) writes ``<run>/export/policy_epochNNNNNN_<frame>.onnx`` (input "observation_flat" (batch, 3023) float32,
-output "action" (batch, 23) in [-1, 1]; normalizer and deterministic action inside, opset 15 for
-Unity Sentis). ``--format mlagents`` writes the file the authors' Unity demo loads through ML-Agents
+``--format plain`` (default) writes ``<run>/export/policy_epochNNNNNN_<frame>.onnx`` (input
+"observation_flat" (batch, 3023) float32, output "action" (batch, 23) in [-1, 1]; normalizer and
+deterministic action inside, opset 15 for Unity Sentis). ``--format mlagents`` writes the file the authors' Unity demo loads through ML-Agents
 2.3 / Barracuda (input "obs_0", constant outputs, actions in degrees, opset 9) and, next to it,
 ``<name>_UnityEnvTrainConfig.json`` for the demo's AgentsInferenceManager. Both come with
 ``<name>.onnx.json`` (observation blocks, frame, action DoFs, contract, checkpoint), and are then

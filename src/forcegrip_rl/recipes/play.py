@@ -87,13 +87,13 @@ def file_profile(profile: str | Path) -> torch.Tensor:
     except UnicodeDecodeError:
         raise ValueError(f"{path} is not a text file of trigger values") from None
     values: list[float] = []
-    column, world_column, world = 0, None, None
-    header = None
+    column, world_column, world, first = 0, None, None, True
     for i, row in enumerate(csv.reader(io.StringIO(text)), 1):
         cells = [c.strip() for c in row]
         if not cells or not cells[0] or cells[0].startswith("#"):
             continue
-        if header is None and not values:
+        if first:
+            first = False
             try:
                 float(cells[0])
             except ValueError:  # the first row holds column names
@@ -160,7 +160,7 @@ def play(
     dev = resolve_device(device)
     torch.manual_seed(seed)
     source = policy if isinstance(policy, PolicySource) else load_source(policy, dev, frame)
-    hz = 1.0 / source.env_config(object_overrides(obj)).sim.decision_dt  # the policy's own decision rate
+    hz = source.decision_hz
     u = trigger_profile(profile, max(1, round(seconds * hz)), hz)
     steps = len(u)
     if steps <= round(settle * hz):

@@ -103,6 +103,11 @@ class PolicySource(ABC):
     def env_config(self, overrides: Mapping[str, Any]) -> EnvConfig:
         """The ``EnvConfig`` this policy runs in, with the table ``overrides`` applied (checked)."""
 
+    @property
+    def decision_hz(self) -> float:
+        """Decisions per second of simulated time in this policy's env (``1 / decision_dt``)."""
+        return 1.0 / self.env_config({}).sim.decision_dt
+
     def make_env(
         self, overrides: Mapping[str, Any], num_envs: int, device: torch.device, seed: int
     ) -> ForceGripTransformedEnv:

@@ -9,8 +9,8 @@ motion to choose, and Newton's pause / step / reset.
 
 One world on the CPU (``--device``), in real time (the policy's decisions per second: 30 by default;
 ``--rate``) when the machine keeps up (the panel shows the rate reached). Moving the slider sets the
-trigger u the policy sees at the next decision (target grip 10 kgf x u). Ctrl-C stops. Needs ``pip install 'forcegrip-rl[view]'``
-(viser).
+trigger u the policy sees at the next decision (target grip 10 kgf x u). Ctrl-C stops. Needs
+``pip install 'forcegrip-rl[view]'`` (viser).
 """
 
 from __future__ import annotations

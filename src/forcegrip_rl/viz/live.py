@@ -132,7 +132,7 @@ class LiveViewer:
         """Decisions simulated so far."""
         self.restarts = 0
         """Episodes started by the env itself (the object left the hand)."""
-        self.hz = 1.0 / source.env_config(object_overrides(c.obj)).sim.decision_dt
+        self.hz = source.decision_hz
         """The policy's decisions per second of simulated time (the env's ``1 / decision_dt``)."""
         self.history: deque[tuple[float, float, float]] = deque(maxlen=max(2, round(c.plot_seconds * self.hz)))
         """Last ``plot_seconds`` of decisions: (trigger u seen, target f_max * u [kgf], measured grip [kgf])."""
