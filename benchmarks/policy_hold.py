@@ -22,13 +22,15 @@ import torch
 from benchmarks_common import emit
 
 from forcegrip_rl.eval.metrics import pearson_r
-from forcegrip_rl.recipes.play import DECISION_HZ, play
+from forcegrip_rl.recipes.config import resolve_device
+from forcegrip_rl.recipes.play import play
+from forcegrip_rl.recipes.sources import PolicySource, load_source
 
 F_MAX = 10.0  # [kgf] at u = 1
 
 
-def _run(policy, u: torch.Tensor, args, obj: str) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Play the trigger values ``u`` (T,); returns (trigger, grip, holding) of shapes (T, W), (T, W), (W,)."""
+def _run(policy: PolicySource, u: torch.Tensor, args, obj: str) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Play the trigger values ``u`` (T, one per decision of ``policy``); returns (trigger, grip, holding) of shapes (T, W), (T, W), (W,)."""
     with tempfile.TemporaryDirectory() as tmp:
         profile = Path(tmp) / "u.csv"
         profile.write_text("\n".join(f"{x:.4f}" for x in u.tolist()) + "\n")
@@ -46,8 +48,9 @@ def _run(policy, u: torch.Tensor, args, obj: str) -> tuple[torch.Tensor, torch.T
     return torch.tensor(res["trigger"]), torch.tensor(res["grip_kgf"]), holding
 
 
-def levels(policy, args, obj: str) -> list[dict]:
-    rows, steps, last = [], round(args.seconds * DECISION_HZ), round(DECISION_HZ)
+def levels(policy: PolicySource, args, obj: str) -> list[dict]:
+    hz = policy.decision_hz
+    rows, steps, last = [], round(args.seconds * hz), round(hz)
     for level in args.levels:
         _, grip, holding = _run(policy, torch.full((steps,), level), args, obj)
         g = grip[-last:, holding]
@@ -63,8 +66,9 @@ def levels(policy, args, obj: str) -> list[dict]:
     return rows
 
 
-def staircase(policy, args, obj: str, steps_per_level: int = 11) -> dict:
-    per, settle = round(DECISION_HZ), round(0.3 * DECISION_HZ)
+def staircase(policy: PolicySource, args, obj: str, steps_per_level: int = 11) -> dict:
+    hz = policy.decision_hz
+    per, settle = round(hz), round(0.3 * hz)
     u_levels = torch.linspace(0.0, 1.0, steps_per_level)
     u = torch.cat([torch.zeros(per), u_levels.repeat_interleave(per)])
     trig, grip, holding = _run(policy, u, args, obj)
@@ -96,15 +100,17 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=11)
     p.add_argument("--out", default=None, help="append one JSON line per object and protocol to this file")
     args = p.parse_args(argv)
+    # one source for every run; times in its own decisions (its physics may not be the default 30 Hz)
+    policy = load_source(args.policy, resolve_device(args.device))
     for obj in args.objects:
         common = {"policy": str(args.policy), "object": obj, "worlds": args.worlds, "wrist_motion": args.wrist_motion}
         if "levels" in args.protocols:
             emit(
-                {**common, "protocol": "levels", "seconds": args.seconds, "levels": levels(args.policy, args, obj)},
+                {**common, "protocol": "levels", "seconds": args.seconds, "levels": levels(policy, args, obj)},
                 args.out,
             )
         if "staircase" in args.protocols:
-            emit({**common, "protocol": "staircase", **staircase(args.policy, args, obj)}, args.out)
+            emit({**common, "protocol": "staircase", **staircase(policy, args, obj)}, args.out)
     return 0
 
 

@@ -118,7 +118,9 @@ def test_policy_hold_protocols_on_the_shipped_policy():
 
     import policy_hold
 
-    policy = Path(__file__).resolve().parents[1] / "policies" / "c1.pt"
+    from forcegrip_rl.recipes.sources import load_source
+
+    policy = load_source(Path(__file__).resolve().parents[1] / "policies" / "c1.pt", torch.device("cpu"))
     args = argparse.Namespace(worlds=2, wrist_motion=False, device="cpu", seed=11, seconds=1.5, levels=[0.5])
     (row,) = policy_hold.levels(policy, args, "sphere")
     assert row["holding"] == 1.0 and 2.5 < row["median_grip_kgf"] < 7.5, row
