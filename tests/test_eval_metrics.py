@@ -153,3 +153,50 @@ def test_curves_double_the_reward_of_runs_trained_without_the_proximity_term(tmp
     assert curves.main([*runs, "--out", str(tmp_path / "c.png")]) == 0
     assert curves.main([*runs, "--out", str(tmp_path / "c.png"), "--column", "esr"]) == 0
     assert seen == [{"ablation_a": 2.0}, {}]
+
+
+def test_curves_read_the_rows_training_resumes_from(tmp_path):
+    """A log cut short mid-row (a kill during its write), epochs in no order and a repeated epoch:
+    the curve has one point per epoch in order, the last row of each; a text column or a log with no
+    row is a clear error naming the file."""
+    from forcegrip_rl.eval.plots import read_log
+
+    log = tmp_path / "log.csv"
+    log.write_text("epoch,reward,phase\n2,0.2,P1\n1,0.1,P1\n2,0.25,P1\n3,,P1\n4,0.4,P1\n1")  # torn "1.." row
+    epochs, values = read_log(log, "reward")
+    assert epochs == [1.0, 2.0, 3.0, 4.0] and values[:2] == [0.1, 0.25] and math.isnan(values[2])
+    with pytest.raises(ValueError, match=r"log.csv: column 'phase' is not a number at epoch 1"):
+        read_log(log, "phase")
+    (tmp_path / "empty.csv").write_text("epoch,reward\n")
+    with pytest.raises(ValueError, match="empty.csv has no complete row"):
+        read_log(tmp_path / "empty.csv", "reward")
+
+
+def test_smoothed_curves_skip_the_epochs_without_a_value():
+    """episode_return is NaN in an epoch where no episode ended: the moving average is over the
+    values there are, NaN only where a whole window has none."""
+    from forcegrip_rl.eval.plots import _moving_average
+
+    y = torch.tensor([1.0, math.nan, 3.0, math.nan, math.nan, math.nan, 7.0], dtype=torch.float64)
+    out = _moving_average(y, 3)
+    assert out[:3].tolist() == [2.0, 3.0, 3.0] and math.isnan(out[3]) and out[4] == 7.0
+
+
+def test_curves_cli_names_the_current_folder_and_writes_where_it_says(tmp_path, monkeypatch, capsys):
+    """``curves .`` labels the run by the folder's name; ``--out`` without a suffix prints the PNG
+    matplotlib writes (``.png`` added)."""
+    from forcegrip_rl.recipes import curves
+
+    run = tmp_path / "c4"
+    run.mkdir()
+    (run / "log.csv").write_text("epoch,reward\n1,0.5\n")
+    monkeypatch.chdir(run)
+    seen = []
+    real = curves.training_curves
+    monkeypatch.setattr(
+        curves, "training_curves", lambda logs, out, **kw: seen.append(list(logs)) or real(logs, out, **kw)
+    )
+    assert curves.main([".", "--out", str(tmp_path / "noext")]) == 0
+    assert seen == [["C4"]]
+    printed = Path(capsys.readouterr().out.strip())
+    assert printed == tmp_path / "noext.png" and printed.read_bytes()[:4] == b"\x89PNG"

@@ -6,7 +6,6 @@ involved.
 
 from __future__ import annotations
 
-import csv
 import math
 from collections.abc import Mapping
 from pathlib import Path
@@ -15,11 +14,16 @@ import torch
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from forcegrip_rl.runs import CSVLog
+
 __all__ = ["can_squeeze_figure", "read_log", "tracking_figure", "training_curves"]
 
 
 def _save(fig: Figure, path: str | Path) -> Path:
+    """Write ``fig`` to ``path`` (``.png`` added to a name without a suffix, as matplotlib does);
+    returns the path written."""
     path = Path(path)
+    path = path if path.suffix else path.with_suffix(".png")
     path.parent.mkdir(parents=True, exist_ok=True)
     FigureCanvasAgg(fig)
     fig.savefig(path, dpi=150, bbox_inches="tight")
@@ -82,13 +86,30 @@ def tracking_figure(
 
 
 def read_log(path: str | Path, column: str) -> tuple[list[float], list[float]]:
-    """(epochs, values) of one column of a training ``log.csv`` (NaN for empty cells)."""
-    with open(path, newline="") as f:
-        reader = csv.DictReader(f)
-        if reader.fieldnames is None or column not in reader.fieldnames or "epoch" not in reader.fieldnames:
-            raise ValueError(f"{path} has no 'epoch' and {column!r} columns (columns: {reader.fieldnames})")
-        rows = list(reader)
-    return [float(r["epoch"]) for r in rows], [float(r[column]) if r[column] else math.nan for r in rows]
+    """(epochs, values) of one numeric column of a training ``log.csv``, in epoch order, NaN for
+    empty cells; the rows are the ones training resumes from (:class:`~forcegrip_rl.runs.CSVLog`: a
+    row cut short by a kill is left out, a repeated epoch keeps its last row)."""
+    log = CSVLog(path)
+    if log.fields is None or column not in log.fields:
+        raise ValueError(f"{path} has no 'epoch' and {column!r} columns (columns: {log.fields})")
+    if not log.rows:
+        raise ValueError(f"{path} has no complete row to plot")
+    by_epoch = {int(r["epoch"]): r[column] for r in log.rows}
+    values = []
+    for epoch, cell in sorted(by_epoch.items()):
+        try:
+            values.append(float(cell) if cell else math.nan)
+        except ValueError:
+            raise ValueError(f"{path}: column {column!r} is not a number at epoch {epoch} ({cell!r})") from None
+    return [float(e) for e in sorted(by_epoch)], values
+
+
+def _moving_average(y: torch.Tensor, window: int) -> torch.Tensor:
+    """Mean over each ``window`` consecutive values of the finite ones (NaN: an epoch in which no
+    episode ended, say); NaN only where the whole window is NaN."""
+    windows = y.unfold(0, window, 1)
+    finite = windows.isfinite()
+    return windows.where(finite, 0.0).sum(-1) / finite.sum(-1)
 
 
 def training_curves(
@@ -115,10 +136,10 @@ def training_curves(
         x, y = read_log(log, column)
         y = torch.tensor(y, dtype=torch.float64) * scale.get(label, 1.0)
         if smooth > 1 and len(y) >= smooth:
-            y = y.unfold(0, smooth, 1).mean(-1)
+            y = _moving_average(y, smooth)
             x = x[smooth - 1 :]
         suffix = f" (x{scale[label]:g})" if label in scale else ""
-        ax.plot(x, y.numpy(), lw=1.2, label=label + suffix)
+        ax.plot(x, y.numpy(), lw=1.2, marker="o" if len(x) <= 2 else None, ms=4, label=label + suffix)
     ax.set_xlabel("epoch")
     ax.set_ylabel(column)
     ax.grid(alpha=0.3)

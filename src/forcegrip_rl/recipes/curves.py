@@ -24,7 +24,7 @@ __all__ = ["main"]
 
 
 def _label(run_dir: Path) -> str:
-    name = run_dir.name
+    name = run_dir.resolve().name  # "." names the folder it is
     return {"pr_off": "PR-off", "el_off": "EL-off"}.get(name, name.upper() if len(name) <= 3 else name)
 
 
