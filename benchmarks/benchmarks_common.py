@@ -15,8 +15,10 @@ def flexion_action(n: int, device) -> torch.Tensor:
 
 
 def sync(device):
-    if torch.device(device).type == "cuda":
-        torch.cuda.synchronize()
+    """Wait for ``device``'s queued work (that device's, with ``cuda:1``; nothing on the CPU)."""
+    device = torch.device(device)
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
 
 
 def emit(row: dict, out: str | None) -> None:

@@ -22,9 +22,11 @@ import torch
 from forcegrip_rl.sim import HandSimulator, SimConfig
 
 
-def run(substeps: int, cuda_graph: bool, worlds: int, decisions: int, device: str) -> tuple[torch.Tensor, torch.Tensor]:
-    """The final joint coordinates (N, C) and the grip per decision (T, N) [kgf] of one simulator
-    (decisions of 1/30 s)."""
+def run(
+    substeps: int, cuda_graph: bool, worlds: int, decisions: int, device: str
+) -> tuple[torch.Tensor, torch.Tensor, int]:
+    """The final joint coordinates (N, C), the grip per decision (T, N) [kgf] of one simulator
+    (decisions of 1/30 s) and the number of CUDA graphs it captured (0: it stepped without one)."""
     cfg = SimConfig(
         num_worlds=worlds,
         device=device,
@@ -42,7 +44,7 @@ def run(substeps: int, cuda_graph: bool, worlds: int, decisions: int, device: st
         if t == decisions // 2:
             sim.reset(torch.arange(worlds, device=device) % 2 == 0)
         grip.append(sim.grip_kgf.clone())
-    return sim._torch_state(sim.state_0)[0].clone(), torch.stack(grip)
+    return sim._torch_state(sim.state_0)[0].clone(), torch.stack(grip), len(sim._graphs)
 
 
 def main(argv=None) -> int:
@@ -57,15 +59,19 @@ def main(argv=None) -> int:
             file=sys.stderr,
         )
         return 2
-    print("| substeps | max abs joint_q diff [rad or m] | max abs grip diff [kgf] |")
-    print("|---|---|---|")
+    print("| substeps | graphs captured | max abs joint_q diff [rad or m] | max abs grip diff [kgf] |")
+    print("|---|---|---|---|")
+    rc = 0
     for substeps in (4, 3, 1):
-        q_graph, grip_graph = run(substeps, True, args.worlds, args.decisions, args.device)
-        q_plain, grip_plain = run(substeps, False, args.worlds, args.decisions, args.device)
+        q_graph, grip_graph, graphs = run(substeps, True, args.worlds, args.decisions, args.device)
+        q_plain, grip_plain, _ = run(substeps, False, args.worlds, args.decisions, args.device)
         dq = float((q_graph - q_plain).abs().max())
         dg = float((grip_graph - grip_plain).abs().max())
-        print(f"| {substeps} | {dq:.3g} | {dg:.3g} |", flush=True)
-    return 0
+        print(f"| {substeps} | {graphs} | {dq:.3g} | {dg:.3g} |", flush=True)
+        if args.device.startswith("cuda") and graphs == 0:  # the capture fell back: nothing was compared
+            print(f"cuda_graph_check: no graph was captured at {substeps} substeps", file=sys.stderr)
+            rc = 1
+    return rc
 
 
 if __name__ == "__main__":

@@ -10,7 +10,9 @@
 #          (gpu_update_levers.sh, SYNTH=1), then the chain's next slice, resumed from /tmp/runs.
 # Before `first`: `. .device/p2/gpu-env.sh`, the Warp cache unpacked into $WARP_CACHE_PATH. Before
 # `next`: `export PYTHONPATH=/tmp/gpu-site:$PWD/src WARP_CACHE_PATH=/tmp/wc`.
-# CALL_S (default 570): the seconds this call may use, under the tool's 600 s limit. EVAL_S (default
+# CALL_S (default 570): the seconds this call may use, under the tool's 600 s limit, counted from
+# CALL_T0 (epoch seconds; default: this script's start) - set CALL_T0=$(date +%s) first in the device
+# command so that unpacking the bundle and the cache counts too. EVAL_S (default
 # 150): kept for the slice's evaluation. What comes back in $OUT: the checkpoint pieces
 # (epoch_*.pt.part.*), the Warp cache (first only), and results.tar (log.csv, train.txt, eval/,
 # the benchmark lines, call.txt: each stage's seconds and the count of compiled kernels).
@@ -27,7 +29,7 @@ eval_s=${EVAL_S:-150}
 worlds=${WORLDS:-8192}
 recipe=recipes/c1_stiff.toml
 run=/tmp/runs/c1_stiff
-t0=$(date +%s)
+t0=${CALL_T0:-$(date +%s)}
 left() { echo $((call_s - ($(date +%s) - t0))); }
 cubins() { find "${WARP_CACHE_PATH:-/nonexistent}" -name '*.cubin' 2>/dev/null | wc -l; }
 note() { echo "$*" | tee -a "$out/call.txt"; }
@@ -52,9 +54,12 @@ if [ "$train_s" -ge 60 ]; then
   # the chain's committed pieces (a later session on a fresh machine) continue it; none: a new chain
   chain=$PWD/benchmarks/chains/c1_stiff
   ls "$chain"/epoch_*.pt.part.* >/dev/null 2>&1 && ckpt_in=$chain || ckpt_in=
-  CKPT_IN=$ckpt_in RECIPE=$recipe KEEP_CACHE=$keep EVAL_EPISODES=${EVAL_EPISODES:-2048} \
-    EXTRA="--set env.schedule=[200,100] --set run.epochs=600 ${SLICE_EXTRA:-}" bash benchmarks/gpu_train_slice.sh "$train_s" "$run" | tail -3
-  note "slice ($train_s s of training asked): $(($(date +%s) - s)) s, cubins $(cubins)"
+  # DEADLINE: the slice's steps end before the packing below, which must run before the tool's limit
+  CKPT_IN=$ckpt_in RECIPE=$recipe KEEP_CACHE=$keep EVAL_EPISODES=${EVAL_EPISODES:-2048} DEADLINE=$((t0 + call_s - 15)) \
+    EXTRA="--set env.schedule=[200,100] --set run.epochs=600 ${SLICE_EXTRA:-}" \
+    bash benchmarks/gpu_train_slice.sh "$train_s" "$run" 2>&1 | tail -6
+  rc=${PIPESTATUS[0]}
+  note "slice ($train_s s of training asked): rc $rc, $(($(date +%s) - s)) s, cubins $(cubins)"
 else
   note "slice: skipped, $train_s s left for training"
 fi

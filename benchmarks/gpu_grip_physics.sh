@@ -14,6 +14,10 @@ decisions=${2:-120}
 out=${OUT:-gpu_out}
 mkdir -p "$out"
 out=$(cd "$out" && pwd)
+if [ -n "${BASE_SRC:-}" ]; then  # absolute before the cd below, and a real src/ folder
+  [ -d "$BASE_SRC/forcegrip_rl" ] || { echo "$(basename "$0"): BASE_SRC=$BASE_SRC has no forcegrip_rl/ (give a checkout's src/)" >&2; exit 2; }
+  BASE_SRC=$(cd "$BASE_SRC" && pwd)
+fi
 cd "$(dirname "$0")"
 { nvidia-smi --query-gpu=name,driver_version --format=csv,noheader; git -C .. rev-parse --short HEAD 2>/dev/null; } \
   | tee "$out/meta.txt"

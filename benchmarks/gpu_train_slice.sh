@@ -16,6 +16,10 @@
 # 64) serve small CPU trials of this script; EVAL=0 skips the evaluation (~100 s on an H200: a slice that
 # another slice on the same machine continues); KEEP_CACHE=1 returns the Warp kernel cache (see the end),
 # CACHE_IN=FILE unpacks one before the run.
+# DEADLINE (epoch seconds): training and each evaluation are stopped by then (SIGTERM: training
+# checkpoints and stops; the pieces are still returned), so that a caller's last steps still run.
+# Exit status: that of training, else of the first evaluation that failed (2: no checkpoint to return;
+# 124: an evaluation was stopped at the DEADLINE).
 set -uo pipefail
 secs=${1:-300}
 recipe=${RECIPE:-recipes/c1.toml}
@@ -34,7 +38,7 @@ if [ -n "${CACHE_IN:-}" ]; then
   fi
 fi
 if [ -n "${CKPT_IN:-}" ] && ! ls "$run"/checkpoints/epoch_*.pt >/dev/null 2>&1; then
-  first=$(ls "$CKPT_IN"/epoch_*.pt.part.* 2>/dev/null | head -1)
+  first=$(ls "$CKPT_IN"/epoch_*.pt.part.* 2>/dev/null | tail -1)  # the latest epoch's pieces
   if [ -z "$first" ]; then echo "gpu_train_slice: no epoch_*.pt.part.* in $CKPT_IN" >&2; exit 2; fi
   ckpt=$(basename "${first%.part.*}")
   mkdir -p "$run/checkpoints"
@@ -45,22 +49,41 @@ fi
 # shellcheck disable=SC2086  # EXTRA is a list of words
 # --max-minutes stops cleanly with a checkpoint before the slice's time is up (no lost epochs)
 minutes=$(python -c "print($secs / 60)")
-if ls "$run"/checkpoints/epoch_*.pt >/dev/null 2>&1; then
-  python -m forcegrip_rl.recipes.ppo --resume "$run" --max-minutes "$minutes" --wandb disabled \
+checkpoints() { ls "$run"/checkpoints/epoch_*.pt 2>/dev/null; }
+# bounded() CMD..: CMD, stopped at DEADLINE (when set; 124 without running it once past it)
+bounded() {
+  if [ -z "${DEADLINE:-}" ]; then "$@"; return; fi
+  local s=$((DEADLINE - $(date +%s)))
+  if [ "$s" -le 0 ]; then echo "gpu_train_slice: past the DEADLINE, not run: $*" >&2; return 124; fi
+  timeout -k 10 "$s" "$@"
+}
+resume=$(checkpoints)
+set -f  # EXTRA's words are --set overrides such as env.schedule=[200,100], never file patterns
+if [ -n "$resume" ]; then
+  bounded python -m forcegrip_rl.recipes.ppo --resume "$run" --max-minutes "$minutes" --wandb disabled \
     --set run.progress=false ${EXTRA:-} >"$out/train.txt" 2>&1
 else
-  python -m forcegrip_rl.recipes.ppo "$recipe" --set "run.root='$root'" --set "run.name='$name'" \
+  bounded python -m forcegrip_rl.recipes.ppo "$recipe" --set "run.root='$root'" --set "run.name='$name'" \
     --max-minutes "$minutes" --set run.checkpoint_every=50 --set run.checkpoint_optimizer=false --wandb disabled \
     --set run.progress=false ${EXTRA:-} >"$out/train.txt" 2>&1
 fi
+rc=$?
+set +f
+[ "$rc" = 0 ] || { echo "gpu_train_slice: training exited with $rc (its output: train.txt)" >&2; tail -5 "$out/train.txt" >&2; }
 [ -f "$run/p1_gate.json" ] && cp "$run/p1_gate.json" "$out/"
-cp "$run/log.csv" "$out/log.csv"
-latest=$(ls "$run"/checkpoints/epoch_*.pt | tail -1)
+[ -f "$run/log.csv" ] && cp "$run/log.csv" "$out/log.csv"
+latest=$(checkpoints | tail -1)
+if [ -z "$latest" ]; then
+  echo "gpu_train_slice: no checkpoint in $run/checkpoints: nothing to return or evaluate" >&2
+  exit 2
+fi
 split -b 15000000 -d "$latest" "$out/$(basename "$latest").part."
 episodes=${EVAL_EPISODES:-4096}
 if [ "${EVAL:-1}" != 0 ]; then
-  python -m forcegrip_rl.recipes.evaluate --checkpoint "$run" --episodes "$episodes" --out "$out/eval" 2>&1 | grep -v '^Module' | tail -4
-  python -m forcegrip_rl.recipes.evaluate --checkpoint "$run" --can-squeeze --levels 11 --episodes "${SQUEEZE_EPISODES:-64}" --out "$out/eval" 2>&1 | grep -v '^Module' | tail -4
+  bounded python -m forcegrip_rl.recipes.evaluate --checkpoint "$run" --episodes "$episodes" --out "$out/eval" 2>&1 | grep -v '^Module' | tail -4
+  e=${PIPESTATUS[0]}; [ "$rc" = 0 ] && rc=$e
+  bounded python -m forcegrip_rl.recipes.evaluate --checkpoint "$run" --can-squeeze --levels 11 --episodes "${SQUEEZE_EPISODES:-64}" --out "$out/eval" 2>&1 | grep -v '^Module' | tail -4
+  e=${PIPESTATUS[0]}; [ "$rc" = 0 ] && rc=$e
 fi
 # KEEP_CACHE=1: also return Warp's kernel cache ($WARP_CACHE_PATH) as one file if it fits the device
 # tool's 16 MiB, so that a later fresh machine can skip the ~140 s cold compile (carry it in an
@@ -80,3 +103,4 @@ if [ -n "${KEEP_CACHE:-}" ] && [ -n "${WARP_CACHE_PATH:-}" ] && [ -d "$WARP_CACH
   fi
 fi
 ls "$out" "$out/eval"
+exit "$rc"

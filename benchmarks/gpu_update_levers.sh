@@ -6,7 +6,7 @@
 # (gvsbf16, the model setting model.gvs_bf16 that training would use), torch.compile of the loss's
 # forward passes (compile; needs the device's Triton and C compiler); each with a profile of one update (top 25 operators
 # by device time). Only $OUT/levers.jsonl comes back (one line per finished variant: a call cut short
-# keeps the lines written); the log goes to /tmp/levers_log.txt and its tail to stdout. Exit status:
+# keeps the lines written) and $OUT/levers_log.txt (every variant's output; its tail also to stdout). Exit status:
 # non-zero if any variant failed.
 # SYNTH=1 times the update alone on synthetic rollouts (train_throughput.py --synthetic: no env, so
 # nothing to compile; for a fresh machine with little device time left).
@@ -44,6 +44,6 @@ for v in $variants; do
     im2col) run --model gvs_im2col=True ;;
     im2colbf16) run --model gvs_im2col=True --model gvs_bf16=True ;;
   esac
-done >/tmp/levers_log.txt 2>&1
-tail -c 1500 /tmp/levers_log.txt
+done >"$out/levers_log.txt" 2>&1
+tail -c 1500 "$out/levers_log.txt"
 exit $failed

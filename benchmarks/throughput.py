@@ -208,7 +208,7 @@ def main():
 
         physics = load_config(args.recipe).env.sim
     wp.config.quiet = True
-    card = torch.cuda.get_device_name() if args.device.startswith("cuda") else "cpu"
+    card = torch.cuda.get_device_name(args.device) if args.device.startswith("cuda") else "cpu"
     modes = {"both": ["sim", "env"], "all": ["sim", "env", "replay"]}.get(args.mode, [args.mode])
     for n in args.worlds:
         for mode in modes:
