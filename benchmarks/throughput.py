@@ -201,12 +201,19 @@ def main():
     p.add_argument(
         "--recipe", default=None, help="take the physics (env.sim) from this recipe, e.g. recipes/c1_480hz.toml"
     )
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="recipe override of the physics, as the PPO recipe's (e.g. env.sim.hand.wrist_mass=0)",
+    )
     args = p.parse_args()
     physics = None
-    if args.recipe:
+    if args.recipe or args.set:
         from forcegrip_rl.recipes.config import load_config
 
-        physics = load_config(args.recipe).env.sim
+        physics = load_config(args.recipe, args.set).env.sim
     wp.config.quiet = True
     card = torch.cuda.get_device_name(args.device) if args.device.startswith("cuda") else "cpu"
     modes = {"both": ["sim", "env"], "all": ["sim", "env", "replay"]}.get(args.mode, [args.mode])
@@ -219,7 +226,7 @@ def main():
                 r = bench_env(n, args.decisions, args.device, args.warmup, recording, physics)
             else:
                 r = bench_replay(n, args.decisions, args.device, args.warmup, recording)
-            r.update(card=card, date=time.strftime("%Y-%m-%d"), recipe=args.recipe)
+            r.update(card=card, date=time.strftime("%Y-%m-%d"), recipe=args.recipe, overrides=args.set)
             line = json.dumps(r)
             print(line, flush=True)
             if args.out:

@@ -1,6 +1,7 @@
 """Physics facts of the simulated ForceGrip hand (real SolverMuJoCo on CPU, a few worlds)."""
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -8,6 +9,7 @@ import torch
 
 from forcegrip_rl.assets import load_hand_spec
 from forcegrip_rl.sim import GRAVITY, HandSimulator, ObjectConfig, SimConfig
+from forcegrip_rl.sim.hand import HandConfig
 from forcegrip_rl.sim.rotations import quat_apply
 
 SPHERE = dict(
@@ -233,6 +235,78 @@ def test_wrist_follows_commanded_trajectory():
     assert float(sim.body_pos_w[:, 5, 0].sub(sim.wrist_pos_w[:, 0]).abs().max()) < 0.5
 
 
+PALM_UP = (-math.sqrt(0.5), 0.0, 0.0, math.sqrt(0.5))  # Rx(-90 deg): the palm's normal (wrist -y) up
+
+
+@pytest.mark.parametrize("wrist_mass", [10.0, 0.0])
+def test_a_moving_palm_carries_what_rests_on_it(wrist_mass):
+    """A box resting on an upturned palm while the wrist slides along the palm at 5 cm/s for 1 s.
+    With the wrist's mass (the default) friction carries it: the palm's velocity reaches MuJoCo. A
+    massless wrist is a MuJoCo mocap body, moved with zero velocity: the box is braked, left behind
+    and falls (the documented cost of ``wrist_mass = 0``)."""
+    box = ObjectConfig(
+        types=("box",),
+        fixed_size=(0.02, 0.02, 0.02),
+        random_rotation=False,
+        base_position=(-0.05, -0.055, 0.0),
+        offset_min=(0.0, 0.0, 0.0),
+        offset_max=(0.0, 0.0, 0.0),
+    )
+    sim = make(
+        1,
+        object=box,
+        hand=HandConfig(wrist_mass=wrist_mass),
+        random_wrist_rotation=False,
+        wrist_rotation=PALM_UP,
+        initial_pose="open",
+        initial_noise_deg=0.0,
+        hold_time=0.1,
+    )
+    assert sim.gravity_dir[0, 1] > 9.8  # gravity points into the palm (wrist +y)
+    for _ in range(30):
+        sim.step(torch.zeros(1, 23))
+    rest = sim.object_pos[0].clone()
+    assert sim.grip_kgf[0] > 0.005  # resting on the palm (its weight: 0.01 kgf)
+    v = quat_apply(sim.wrist_quat_w[0], torch.tensor([0.0, 0.0, 0.05]))  # along the palm, world frame
+    S, dt = sim.cfg.substeps, sim.cfg.physics_dt
+    for _ in range(30):
+        p0 = sim.wrist_pos_w[0].clone()
+        sim.wrist_traj["pos"][0] = p0 + v * dt * torch.arange(1, S + 1)[:, None]
+        sim.wrist_traj["lin_vel"][0] = v
+        sim.step(torch.zeros(1, 23))
+    torch.testing.assert_close(sim.wrist_pos_w[0], v * 30 * S * dt, atol=1e-4, rtol=0)  # it moved 5 cm
+    slip = float((sim.object_pos[0] - rest).norm())
+    carried = slip < 0.005 and float(sim.grip_kgf[0]) > 0.005
+    assert carried == (wrist_mass > 0.0), (slip, float(sim.grip_kgf[0]))
+
+
+def test_finger_links_do_not_feel_gravity_as_in_the_spec():
+    """The spec's links do not use gravity: held at their targets, the joints stay on them; with
+    ``link_gravity`` they sag under the default drives."""
+    sag = []
+    for gravity in (False, True):
+        sim = make(2, initial_noise_deg=0.0, hand=HandConfig(link_gravity=gravity))
+        for _ in range(30):
+            sim.step(torch.zeros(2, 23))
+        sag.append(math.degrees(float((sim.dof_pos - sim._t_target).abs().max())))
+    assert sag[0] < 0.01 < 0.1 < sag[1], sag
+
+
+def test_a_mesh_collider_bounds_contain_the_whole_mesh():
+    """The broad phase's box of a mesh object (and its bounding radius) contains every vertex: a
+    cone's centre of mass is not its box's centre, so a box centred there with the mesh's half size
+    missed the apex's contacts."""
+    import trimesh
+
+    cone = trimesh.creation.cone(radius=0.02, height=0.08, sections=32)
+    sim = make(1, object=ObjectConfig(types=("mesh",), mesh=cone))
+    v = np.asarray(sim.cfg.object.mesh.vertices)  # in its principal frame, as simulated
+    r = sim.object_shape_row
+    lower, upper = sim.model.shape_collision_aabb_lower.numpy()[r], sim.model.shape_collision_aabb_upper.numpy()[r]
+    assert np.all(lower <= v.min(0) + 1e-6) and np.all(upper >= v.max(0) - 1e-6), (lower, upper, v.min(0), v.max(0))
+    assert sim.model.shape_collision_radius.numpy()[r] >= np.linalg.norm(v, axis=1).max() - 1e-6
+
+
 def test_contact_forces_are_in_the_wrist_frame(flexion_mask):
     """Same object and hand in the wrist frame, different wrist rotations: the wrist-frame forces
     agree, the world-frame ones do not."""
@@ -276,6 +350,22 @@ def test_bad_inputs_raise_clear_errors():
         SimConfig(impratio=0.0)
     with pytest.raises(ValueError, match="types"):
         ObjectConfig(types=("torus",))
+    with pytest.raises(ValueError, match="overflow_check_every"):
+        SimConfig(overflow_check_every=0)
+    with pytest.raises(ValueError, match="rigid_gap"):
+        SimConfig(rigid_gap=-0.01)
+    with pytest.raises(ValueError, match="wrist_rotation"):
+        SimConfig(wrist_rotation=(0.0, 0.0, 0.0, 0.0))
+    with pytest.raises(ValueError, match="jacobian"):
+        SimConfig(jacobian="banded")
+    with pytest.raises(ValueError, match="HandConfig.massless_link_mass must be > 0"):
+        HandConfig(massless_link_mass=0.0)
+    with pytest.raises(ValueError, match="HandConfig.drive_ke must be >= 0"):
+        HandConfig(drive_ke=-3.0)
+    with pytest.raises(ValueError, match="ObjectConfig.friction"):
+        ObjectConfig(friction=-1.0)
+    with pytest.raises(ValueError, match="ObjectConfig.fixed_size"):
+        ObjectConfig(fixed_size=(0.02, 0.0, 0.02))
 
 
 def test_overflow_is_reported():
@@ -293,6 +383,18 @@ def test_overflow_is_reported():
     with pytest.raises(ContactOverflowError, match="contacts_per_world"):
         for _ in range(15):
             sim.step(a)
+
+
+def test_an_object_without_spawn_clearance_is_reported():
+    """A clearance the 20 cm search cannot reach leaves the object out of reach: counted and warned
+    about at the next check, not silent."""
+    sim = make(2, spawn_clearance=0.5)
+    with pytest.warns(RuntimeWarning, match="2 new object.s. found no spawn clearance of 0.5 m"):
+        sim.check_overflow()
+    assert sim.unclear_spawn_count == 2
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the default clearance is found: no warning
+        make(2).check_overflow()
 
 
 def test_diverged_world_is_flagged_and_recovers_at_reset():

@@ -1,7 +1,10 @@
 """The ForceGrip hand as a Newton articulation, built in code from :class:`~forcegrip_rl.assets.HandSpec`.
 
-Bodies (per world, in this order): the wrist (a kinematic, massless root driven as a MuJoCo mocap body)
-and the 17 joint child bones in joint order. Joints: one free joint wrist->world (its coordinates are
+Bodies (per world, in this order): the wrist (a kinematic root; with a mass, the spec's 10 kg by
+default, ``SolverMuJoCo`` keeps its free joint and holds it with a weld that keeps the velocity
+written to it, so contacts and friction see the moving palm; a massless root becomes a MuJoCo mocap
+body, which MuJoCo moves with zero velocity: a moving hand then brakes what it carries instead of
+carrying it; see ``HandConfig.wrist_mass``) and the 17 joint child bones in joint order. Joints: one free joint wrist->world (its coordinates are
 written by the simulator every physics step), then 17 finger joints: a revolute joint for 1-DoF joints
 and a D6 joint with two angular axes for the 2-DoF ones, each axis along the joint frame's x (twist),
 y (swingY) or z (swingZ), so DoF order is the spec's action order. A positive angle is a right-handed
@@ -53,6 +56,37 @@ class HandConfig:
     """Mass of the two collider-less links (Thumb0, Pinky0) [kg]."""
     massless_link_inertia: float = 4.0e-8
     """Diagonal inertia of the two collider-less links [kg m^2] (a 1 g, 1 cm sphere)."""
+    wrist_mass: float = 10.0
+    """Mass of the wrist [kg] (the spec's; inertia from the palm capsules). It does not move the wrist,
+    which follows the simulator's trajectory, but makes it a moving body for MuJoCo: its free joint is
+    kept (6 DoFs more per world: 35) and contacts see the palm's velocity, so a moving hand carries an
+    object by friction. 0: a MuJoCo mocap body (29 DoFs per world, cheaper), which MuJoCo moves with
+    zero velocity - exact while the wrist is still (curriculum phases without wrist motion), wrong
+    once it moves (a box on a palm sliding at 5 cm/s is left behind and falls)."""
+
+    link_gravity: bool = False
+    """Whether gravity pulls on the 17 finger links. The spec's links do not use gravity (Unity's
+    ``useGravity: false``), so by default MuJoCo cancels their weight (``gravcomp`` 1); with it the
+    fingers sag up to 0.3 deg from their targets under the default drives."""
+
+    def __post_init__(self):
+        positive = ("effort_limit", "massless_link_mass", "massless_link_inertia")
+        non_negative = (
+            "wrist_mass",
+            "drive_ke",
+            "drive_kd",
+            "armature",
+            "joint_friction",
+            "limit_ke",
+            "limit_kd",
+            "friction",
+        )
+        for name in positive:
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"HandConfig.{name} must be > 0, got {getattr(self, name)}")
+        for name in non_negative:
+            if not getattr(self, name) >= 0.0:
+                raise ValueError(f"HandConfig.{name} must be >= 0, got {getattr(self, name)}")
 
 
 @dataclass(frozen=True)
@@ -80,21 +114,32 @@ def _capsule_xform(start: np.ndarray, end: np.ndarray) -> tuple[wp.transform, fl
     return wp.transform(wp.vec3(*[float(v) for v in centre]), q), 0.5 * length
 
 
+def _link_volume(spec: HandSpec, body: int) -> float:
+    """Summed volume of ``body``'s capsules [m^3] (overlaps counted twice, as Newton adds each
+    shape's mass), so that a density of mass / volume gives the link its mass."""
+    c = np.flatnonzero(spec.capsule_body == body)
+    r, length = spec.capsule_radius[c], np.linalg.norm(spec.capsule_end[c] - spec.capsule_start[c], axis=-1)
+    return float(np.sum(np.pi * r**2 * (length + 4.0 / 3.0 * r)))
+
+
 def add_hand(builder: newton.ModelBuilder, spec: HandSpec, cfg: HandConfig) -> HandIndices:
     """Add one hand at the zero pose, wrist at the world origin, to ``builder``'s current world.
 
     Link mass properties come from the capsules at a per-link density chosen so that each link has
-    the spec's mass (Unity computes centre of mass and inertia from the colliders the same way).
+    the spec's mass (Unity computes centre of mass and inertia from the colliders the same way); the
+    wrist's is ``cfg.wrist_mass`` (see there).
     """
     n_bodies = spec.num_bodies
     body_ids = []
-    wrist = builder.add_link(mass=0.0, is_kinematic=True, label="Hand_WristRoot")
+    wrist = builder.add_link(is_kinematic=True, label="Hand_WristRoot")
     body_ids.append(wrist)
     for b in range(1, n_bodies):
         pos = spec.zero_body_pos_in_wrist[b]
         rot = spec.zero_body_rot_in_wrist[b]
         link = builder.add_link(
-            xform=wp.transform(wp.vec3(*[float(v) for v in pos]), _quat(rot)), label=spec.body_names[b]
+            xform=wp.transform(wp.vec3(*[float(v) for v in pos]), _quat(rot)),
+            label=spec.body_names[b],
+            custom_attributes=None if cfg.link_gravity else {"mujoco:gravcomp": 1.0},
         )
         body_ids.append(link)
 
@@ -103,9 +148,7 @@ def add_hand(builder: newton.ModelBuilder, spec: HandSpec, cfg: HandConfig) -> H
         b = int(spec.capsule_body[c])
         xform, half_height = _capsule_xform(spec.capsule_start[c], spec.capsule_end[c])
         radius = float(spec.capsule_radius[c])
-        volume = np.pi * radius**2 * (2.0 * half_height + 4.0 / 3.0 * radius)
-        # Palm capsules sit on the kinematic wrist: their mass is irrelevant.
-        density = 0.0 if b == 0 else float(spec.body_mass[b]) / volume
+        density = (cfg.wrist_mass if b == 0 else float(spec.body_mass[b])) / _link_volume(spec, b)
         shape_cfg = newton.ModelBuilder.ShapeConfig(density=density, mu=cfg.friction)
         capsule_shapes.append(
             builder.add_shape_capsule(

@@ -269,6 +269,7 @@ class EpisodeStart:
     dof_upper: wp.array(dtype=float)
     noise: float
     random_wrist_rotation: int
+    wrist_rotation: wp.quat
     hold_steps: int
     wrist_coord: int
     object_coord: int
@@ -300,6 +301,7 @@ def start_episodes(
     wrist_ang_vel: wp.array2d(dtype=wp.vec3),
     qacc_warmstart: wp.array2d(dtype=float),
     qacc: wp.array2d(dtype=float),
+    cvel: wp.array2d(dtype=wp.spatial_vector),
     force_sum: wp.array2d(dtype=wp.vec3),
     fk_mask: wp.array(dtype=wp.bool),
     diverged: wp.array(dtype=wp.bool),
@@ -323,7 +325,7 @@ def start_episodes(
     u_offset = wp.vec3(uniform[w, 3], uniform[w, 4], uniform[w, 5])
     n_obj = wp.vec4(normal[w, 0], normal[w, 1], normal[w, 2], normal[w, 3])
     obj_type, size, pos, quat = sample_object(c.objects, pick[w], u_scale, u_offset, n_obj)
-    wrist_q = wp.quat_identity()
+    wrist_q = c.wrist_rotation
     if c.random_wrist_rotation != 0:
         wrist_q = unit_quat(wp.vec4(normal[w, 4], normal[w, 5], normal[w, 6], normal[w, 7]))
     obj_p = wp.quat_rotate(wrist_q, pos)
@@ -350,6 +352,10 @@ def start_episodes(
     for k in range(qacc.shape[1]):
         qacc_warmstart[w, k] = 0.0
         qacc[w, k] = 0.0
+    # MuJoCo's body velocities of the new state (all at rest): the step reads them before it
+    # recomputes them (a diverged world's NaN stayed there and came back after its reset)
+    for b in range(cvel.shape[1]):
+        cvel[w, b] = wp.spatial_vector()
     for s in range(wrist_pos.shape[1]):
         wrist_pos[w, s] = wp.vec3(0.0)
         wrist_rot[w, s] = wrist_q
@@ -471,11 +477,14 @@ def clear_hand(
     body_q: wp.array2d(dtype=wp.transform),
     hold_pose: wp.array(dtype=wp.transform),
     object_spawn_pos: wp.array(dtype=wp.vec3),
+    unclear: wp.array(dtype=wp.int32),
 ):
     """Move each new object (masked worlds) along the wrist's -y axis (away from the palm), in steps
     of ``c.step``, until every hand capsule of the episode's initial pose (``body_q`` after forward
     kinematics) is at least ``c.margin`` from its surface; writes the object's coordinates, body
-    pose, hold pose (world frame) and spawn position (wrist frame). Run after FK of the reset worlds."""
+    pose, hold pose (world frame) and spawn position (wrist frame). A world whose search ends
+    without clearance (the object left at the search's end) counts one in ``unclear``. Run after FK
+    of the reset worlds."""
     w = wp.tid()
     if not mask[w]:
         return
@@ -493,10 +502,14 @@ def clear_hand(
     p0 = wp.transform_get_translation(x)
     q = wp.transform_get_rotation(x)
     p = p0
+    clear = bool(False)
     for k in range(c.max_steps):
         p = p0 + down * (c.step * float(k))
         if hand_clearance(c, body_q, w, wp.transform(p, q), t, size) >= c.margin:
+            clear = True
             break
+    if not clear:
+        unclear[w] = unclear[w] + 1
     x = wp.transform(p, q)
     for i in range(3):
         joint_q[w, object_coord + i] = p[i]

@@ -8,7 +8,8 @@ Sizes (``size``, metres) per type:
 - ``cylinder`` (type 2): axis along local z, circular cross-section of radius ``size[0]``
   (= ``size[1]``) and half-height ``size[2]``. The two radial scales are tied (one radial draw):
   an elliptic cylinder would need a mesh, which MuJoCo cannot rescale per world at runtime;
-- ``mesh`` (type 3): a fixed triangle mesh (evaluation on unseen shapes), ``size`` = its half AABB.
+- ``mesh`` (type 3): a fixed triangle mesh (evaluation on unseen shapes), ``size`` = the half extents
+  of the smallest box centred on its centre of mass that contains it.
 """
 
 from __future__ import annotations
@@ -101,6 +102,10 @@ class ObjectConfig:
             raise ValueError(f"ObjectConfig.scale_range must satisfy 0 < lo <= hi, got {self.scale_range}")
         if self.mass <= 0.0 or self.base_half_size <= 0.0:
             raise ValueError("ObjectConfig.mass and base_half_size must be positive")
+        if not self.friction >= 0.0:
+            raise ValueError(f"ObjectConfig.friction must be >= 0, got {self.friction}")
+        if self.fixed_size is not None and (len(self.fixed_size) != 3 or not min(self.fixed_size) > 0.0):
+            raise ValueError(f"ObjectConfig.fixed_size must be 3 sizes > 0 [m] or None, got {self.fixed_size}")
         if any(a > b for a, b in zip(self.offset_min, self.offset_max)):
             raise ValueError("ObjectConfig.offset_min must be <= offset_max component-wise")
 
@@ -232,7 +237,7 @@ def add_object(builder: newton.ModelBuilder, cfg: ObjectConfig) -> tuple[int, in
 def support_extent(obj_type: int, size: wp.vec3, quat: wp.quat, d: wp.vec3) -> float:
     """Support function h(d) = max over the object of x . d [m] for the object of ``obj_type`` and
     ``size`` [m] centred at the origin and rotated by ``quat``; ``d`` a unit direction in the frame
-    of ``quat``. Meshes use their half AABB as a box (a conservative bound)."""
+    of ``quat``. Meshes use their ``size`` box about the centre of mass (a conservative bound)."""
     dl = wp.quat_rotate_inv(quat, d)
     if obj_type == 0:
         return wp.length(wp.cw_mul(dl, size))
@@ -301,7 +306,9 @@ def object_sampling(cfg: ObjectConfig, device) -> ObjectSampling:
     c.scale_lo, c.scale_hi = cfg.scale_range
     c.use_fixed_size = int(cfg.fixed_size is not None)
     c.fixed_size = wp.vec3(*(cfg.fixed_size or (0.0, 0.0, 0.0)))
-    half = (0.0, 0.0, 0.0) if cfg.mesh is None else np.ptp(np.asarray(cfg.mesh.vertices), axis=0) / 2.0
+    # the mesh's box about its centre of mass (its frame's origin, generally not the box's centre):
+    # the broad phase's bounds, the clearance's support and the bounding radius must contain it all
+    half = (0.0, 0.0, 0.0) if cfg.mesh is None else np.abs(np.asarray(cfg.mesh.vertices)).max(axis=0)
     c.mesh_half = wp.vec3(*[float(x) for x in half])
     c.base_position = wp.vec3(*cfg.base_position)
     c.offset_min, c.offset_max = wp.vec3(*cfg.offset_min), wp.vec3(*cfg.offset_max)

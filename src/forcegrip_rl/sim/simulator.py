@@ -72,6 +72,10 @@ class PhysicsConfig:
     """Uniform noise added to each DoF's initial angle (and target) at reset [deg]."""
     random_wrist_rotation: bool = True
     """Draw a uniformly random wrist orientation (world frame) at each reset."""
+    wrist_rotation: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
+    """The wrist orientation at each reset when ``random_wrist_rotation`` is off (world frame, x y z w
+    quaternion, normalised here; e.g. palm up, the palm's normal -y turned to +z:
+    ``(-0.7071, 0, 0, 0.7071)``)."""
     force_cap: float = 98.1
     """Magnitude cap of each collider's decision-mean contact force [N] (10 kgf)."""
     rigid_gap: float = 0.004
@@ -88,6 +92,10 @@ class PhysicsConfig:
     """MuJoCo line-search iterations."""
     cone: str = "elliptic"
     """Friction cone ("elliptic" or "pyramidal")."""
+    jacobian: str = "dense"
+    """MuJoCo's constraint Jacobian: "dense", "sparse" or "auto" (MuJoCo Warp: sparse above 32 DoFs; a
+    world has 35 with a moving wrist, ``HandConfig.wrist_mass``). Dense keeps every world's dynamics
+    independent of the batch's size (bit for bit on the CPU; sparse differs in the last bits)."""
     impratio: float = 1.0
     """MuJoCo's ratio of frictional to normal constraint impedance (elliptic cones): above 1 friction is
     stiffer than the normal force, so a static grip creeps less (slip without a larger coefficient)."""
@@ -126,6 +134,8 @@ class PhysicsConfig:
             raise ValueError(f"SimConfig.on_overflow must be 'raise' or 'warn', got {self.on_overflow!r}")
         if self.cone not in ("elliptic", "pyramidal"):
             raise ValueError(f"SimConfig.cone must be 'elliptic' or 'pyramidal', got {self.cone!r}")
+        if self.jacobian not in ("dense", "sparse", "auto"):
+            raise ValueError(f"SimConfig.jacobian must be 'dense', 'sparse' or 'auto', got {self.jacobian!r}")
         if (
             (self.contacts_per_world is not None and self.contacts_per_world < 1)
             or self.solver_iterations < 1
@@ -143,6 +153,18 @@ class PhysicsConfig:
             raise ValueError(f"SimConfig.contact_mass must be > 0 [kg] or None, got {self.contact_mass}")
         if not self.hold_mass_scale > 0.0:
             raise ValueError(f"SimConfig.hold_mass_scale must be > 0, got {self.hold_mass_scale}")
+        if self.overflow_check_every < 1:
+            raise ValueError(
+                f"SimConfig.overflow_check_every must be >= 1 [decisions], got {self.overflow_check_every}"
+            )
+        if not self.rigid_gap >= 0.0:
+            raise ValueError(f"SimConfig.rigid_gap must be >= 0 [m], got {self.rigid_gap}")
+        q = np.asarray(self.wrist_rotation, dtype=float)
+        if q.shape != (4,) or not np.isfinite(q).all() or not np.linalg.norm(q) > 1e-6:
+            raise ValueError(
+                f"SimConfig.wrist_rotation must be 4 finite numbers (x y z w), not zero, got {self.wrist_rotation}"
+            )
+        self.wrist_rotation = tuple(float(v) for v in q / np.linalg.norm(q))
 
     @property
     def decision_dt(self) -> float:
@@ -247,10 +269,12 @@ class HandSimulator:
     def _build(self, n: int) -> None:
         cfg = self.cfg
         world = newton.ModelBuilder(gravity=(0.0, 0.0, -GRAVITY))
+        newton.solvers.SolverMuJoCo.register_custom_attributes(world)  # the links' gravcomp
         world.rigid_gap = cfg.rigid_gap
         hand = add_hand(world, self.spec, cfg.hand)
         obj_body, obj_joint, obj_shape, variants = add_object(world, cfg.object)
         builder = newton.ModelBuilder(gravity=(0.0, 0.0, -GRAVITY))
+        newton.solvers.SolverMuJoCo.register_custom_attributes(builder)
         builder.rigid_gap = cfg.rigid_gap
         builder.replicate(world, n)
         self.model = builder.finalize(device=self.device)
@@ -279,6 +303,7 @@ class HandSimulator:
             ls_iterations=cfg.ls_iterations,
             cone=cfg.cone,
             impratio=cfg.impratio,
+            jacobian=cfg.jacobian,
         )
         newton_adapter.check_solver(self.solver)
         self.pipeline = newton.CollisionPipeline(
@@ -360,6 +385,10 @@ class HandSimulator:
         self.diverged = torch.zeros(n, dtype=torch.bool, device=dev)
         """(N,) worlds whose physics state is non-finite after the last decision."""
         self._diverged_acc = torch.zeros(n, dtype=torch.bool, device=dev)
+        self._unclear_acc = torch.zeros(n, dtype=torch.int32, device=dev)
+        self._wp_unclear = wp.from_torch(self._unclear_acc)
+        self.unclear_spawn_count = 0
+        """Episodes since construction whose object found no spawn clearance (see ``check_overflow``)."""
         self.diverged_count = 0
         """Worlds (summed over checks) whose state became non-finite."""
         self.iteration_limit_count = 0
@@ -447,6 +476,7 @@ class HandSimulator:
         c.dof_lower, c.dof_upper = wp.from_torch(self.dof_lower), wp.from_torch(self.dof_upper)
         c.noise = math.radians(cfg.initial_noise_deg)
         c.random_wrist_rotation = int(cfg.random_wrist_rotation)
+        c.wrist_rotation = wp.quat(*cfg.wrist_rotation)
         c.hold_steps = int(round(cfg.hold_time / cfg.physics_dt))
         c.wrist_coord, c.object_coord = self._wrist_coord, self._obj_coord
         c.finger_coord, c.finger_dof = self._finger_coord, self._finger_dof
@@ -479,6 +509,7 @@ class HandSimulator:
             self._wrist_w,
             data.qacc_warmstart,
             data.qacc,
+            data.cvel,
             self._force_sum,
             self._art_mask,
             wp.from_torch(self.diverged, dtype=wp.bool),
@@ -610,7 +641,7 @@ class HandSimulator:
                     self._obj_coord,
                     self._obj_body,
                 ],
-                outputs=[jq, bq, self._hold_pose, self._wp_spawn_pos],
+                outputs=[jq, bq, self._hold_pose, self._wp_spawn_pos, self._wp_unclear],
                 device=self.device,
             )
         self._refresh_outputs()
@@ -721,8 +752,9 @@ class HandSimulator:
         self._refresh_outputs()
 
     def check_overflow(self) -> int:
-        """Read the accumulated overflow flags (host sync); raise or warn per ``on_overflow``.
-        Returns the number of worlds that overflowed since the last check."""
+        """Read the accumulated overflow flags (host sync); raise or warn per ``on_overflow``; warn
+        about worlds that became non-finite and new objects that found no spawn clearance. Returns
+        the number of worlds that overflowed since the last check."""
         worlds = 0
         if self._t_overflow is not None:
             capacity = self._overflow_acc & ~_QUALITY_BITS
@@ -736,6 +768,18 @@ class HandSimulator:
             bits = peak
         diverged = int(self._diverged_acc.sum())
         self._diverged_acc.zero_()
+        unclear = int(self._unclear_acc.sum())
+        self._unclear_acc.zero_()
+        if unclear:
+            self.unclear_spawn_count += unclear
+            warnings.warn(
+                f"{unclear} new object(s) found no spawn clearance of {self.cfg.spawn_clearance} m within "
+                f"{self._clearance.max_steps * self._clearance.step:.2f} m of their drawn position and start where "
+                "the search ended, likely out of reach; lower SimConfig.spawn_clearance or move "
+                "ObjectConfig.base_position",
+                RuntimeWarning,
+                stacklevel=2,
+            )
         if diverged:
             self.diverged_count += diverged
             warnings.warn(
