@@ -71,7 +71,8 @@ class ObjectConfig:
     object away from the palm until it clears every capsule of the initial hand pose
     (``SimConfig.spawn_clearance``)."""
     fixed_size: tuple[float, float, float] | None = None
-    """If set, every object has exactly this size [m] (see module docstring) instead of a random scale."""
+    """If set, every object has exactly this size [m] (see module docstring) instead of a random scale
+    (a cylinder: radius ``fixed_size[0]``, half height ``fixed_size[2]``; ``[1]`` is not used)."""
     mesh: object | None = field(default=None, repr=False, metadata={"rebuilt_from": "mesh_file"})
     """Optional ``trimesh.Trimesh`` (metres) used when ``types`` contains ``"mesh"``. It must be
     watertight (or ``mesh_convex_hull``); a point set (``trimesh.PointCloud`` or an (M, 3) array)

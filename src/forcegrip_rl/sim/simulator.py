@@ -435,6 +435,7 @@ class HandSimulator:
         self._mj_obj_body = int(np.flatnonzero(self.solver.mjc_body_to_newton.numpy()[0] == self._obj_body)[0])
         self._mj_obj_dof = int(mjm.body_dofadr.numpy()[self._mj_obj_body])
         self._graphs = {}  # id of the state buffer a decision starts from -> the CUDA graph of its steps
+        self._use_graphs = self.cfg.cuda_graph
         self._t_mj_body_mass = wp.to_torch(mjm.body_mass)
         self._t_mj_body_inertia = wp.to_torch(mjm.body_inertia)
         self._drive = self._drive_constants()
@@ -688,7 +689,7 @@ class HandSimulator:
         # its own graph (one for an even number, two alternating for an odd one).
         start = id(self.state_0)
         graph = self._graphs.get(start)
-        if graph is None and self.device.is_cuda and self.cfg.cuda_graph:
+        if graph is None and self.device.is_cuda and self._use_graphs:
             states = self.state_0, self.state_1
             try:
                 with wp.ScopedCapture(device=self.device) as cap:
@@ -698,7 +699,7 @@ class HandSimulator:
                 warnings.warn(
                     f"CUDA graph capture failed ({e!r}); stepping without a graph", RuntimeWarning, stacklevel=2
                 )
-                self.cfg.cuda_graph = False
+                self._use_graphs = False  # this simulator's; the (maybe shared) config is left as it is
                 self.state_0, self.state_1 = states  # the steps below run from where the decision starts
         if graph is not None:
             wp.capture_launch(graph)
