@@ -10,7 +10,7 @@ import torch
 from forcegrip_rl.assets import load_hand_spec
 from forcegrip_rl.sim import GRAVITY, HandSimulator, ObjectConfig, SimConfig
 from forcegrip_rl.sim.hand import HandConfig
-from forcegrip_rl.sim.rotations import quat_apply
+from forcegrip_rl.sim.rotations import quat_apply, quat_conj
 
 SPHERE = dict(
     types=("sphere",),
@@ -278,6 +278,25 @@ def test_a_moving_palm_carries_what_rests_on_it(wrist_mass):
     slip = float((sim.object_pos[0] - rest).norm())
     carried = slip < 0.005 and float(sim.grip_kgf[0]) > 0.005
     assert carried == (wrist_mass > 0.0), (slip, float(sim.grip_kgf[0]))
+
+
+def test_a_turning_wrist_moves_its_links_about_the_wrist_origin():
+    """Wrist spinning at 3 rad/s about world z through its origin: each link's velocity is omega x its
+    centre of mass's offset from the wrist origin (the trajectory's velocity is the origin's; a free
+    joint's is its centre of mass's, which for a wrist with mass was 5 cm off: 0.15 m/s wrong)."""
+    away = ObjectConfig(**{**SPHERE, "base_position": (0.0, -0.5, 0.0)})  # out of the fingers' sweep
+    sim = make(1, object=away, random_wrist_rotation=False, initial_noise_deg=0.0)
+    S, dt, omega = sim.cfg.substeps, sim.cfg.physics_dt, 3.0
+    for k in range(4):
+        t = (k * S + torch.arange(1, S + 1)) * dt
+        sim.wrist_traj["quat"][0] = torch.stack([0 * t, 0 * t, torch.sin(omega * t / 2), torch.cos(omega * t / 2)], -1)
+        sim.wrist_traj["ang_vel"][0] = torch.tensor([0.0, 0.0, omega])
+        sim.step(torch.zeros(1, 23))
+    com = torch.as_tensor(sim.model.body_com.numpy()[1:18])  # the links' centres of mass, body frames
+    com_w = sim.body_pos_w[0, 1:] + quat_apply(sim.body_quat_w[0, 1:], com) - sim.wrist_pos_w[0]
+    expected_w = torch.linalg.cross(torch.tensor([0.0, 0.0, omega]).expand_as(com_w), com_w)
+    expected = quat_apply(quat_conj(sim.wrist_quat_w[0]).expand(17, 4), expected_w)  # wrist frame, as link_vel
+    assert float((sim.link_vel[0] - expected).norm(dim=-1).max()) < 0.02, (sim.link_vel[0] - expected).norm(dim=-1)
 
 
 def test_finger_links_do_not_feel_gravity_as_in_the_spec():

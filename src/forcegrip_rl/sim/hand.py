@@ -122,6 +122,22 @@ def _link_volume(spec: HandSpec, body: int) -> float:
     return float(np.sum(np.pi * r**2 * (length + 4.0 / 3.0 * r)))
 
 
+def _centre_at_origin(builder: newton.ModelBuilder, body: int) -> None:
+    """Move ``body``'s centre of mass to its origin, its inertia carried there (parallel axes). For
+    the wrist: a free joint's velocity is its centre of mass's (Newton), while the simulator writes
+    the wrist origin's; with the centre of mass at the origin the two are the same, and a turning
+    wrist moves its palm as the trajectory says. The wrist's mass properties move nothing else (it
+    follows its trajectory)."""
+    m = builder.body_mass[body]
+    c = np.asarray(builder.body_com[body], dtype=np.float64)
+    inertia = np.asarray(builder.body_inertia[body], dtype=np.float64).reshape(3, 3)
+    inertia = inertia + m * (c @ c * np.eye(3) - np.outer(c, c))
+    builder.body_com[body] = wp.vec3(0.0, 0.0, 0.0)
+    builder.body_inertia[body] = wp.mat33(*inertia.ravel().tolist())
+    if m > 0.0:
+        builder.body_inv_inertia[body] = wp.mat33(*np.linalg.inv(inertia).ravel().tolist())
+
+
 def add_hand(builder: newton.ModelBuilder, spec: HandSpec, cfg: HandConfig) -> HandIndices:
     """Add one hand at the zero pose, wrist at the world origin, to ``builder``'s current world.
 
@@ -155,6 +171,7 @@ def add_hand(builder: newton.ModelBuilder, spec: HandSpec, cfg: HandConfig) -> H
                 body_ids[b], xform=xform, radius=radius, half_height=half_height, cfg=shape_cfg, label=name
             )
         )
+    _centre_at_origin(builder, wrist)
     for b in range(1, n_bodies):
         if builder.body_mass[body_ids[b]] == 0.0:  # no collider: Thumb0, Pinky0
             i = cfg.massless_link_inertia
