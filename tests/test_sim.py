@@ -308,7 +308,7 @@ def test_finger_links_do_not_feel_gravity_as_in_the_spec():
         for _ in range(30):
             sim.step(torch.zeros(2, 23))
         sag.append(math.degrees(float((sim.dof_pos - sim._t_target).abs().max())))
-    assert sag[0] < 0.01 < 0.1 < sag[1], sag
+    assert sag[0] < 0.01 and sag[1] > 0.1, sag
 
 
 def test_a_mesh_collider_bounds_contain_the_whole_mesh():
