@@ -146,6 +146,8 @@ def add_hand(builder: newton.ModelBuilder, spec: HandSpec, cfg: HandConfig) -> H
     wrist's is ``cfg.wrist_mass`` (see there).
     """
     n_bodies = spec.num_bodies
+    if not cfg.link_gravity:  # the links' "mujoco:gravcomp" (registering twice is harmless)
+        newton.solvers.SolverMuJoCo.register_custom_attributes(builder)
     body_ids = []
     wrist = builder.add_link(is_kinematic=True, label="Hand_WristRoot")
     body_ids.append(wrist)

@@ -269,12 +269,11 @@ class HandSimulator:
     def _build(self, n: int) -> None:
         cfg = self.cfg
         world = newton.ModelBuilder(gravity=(0.0, 0.0, -GRAVITY))
-        newton.solvers.SolverMuJoCo.register_custom_attributes(world)  # the links' gravcomp
         world.rigid_gap = cfg.rigid_gap
         hand = add_hand(world, self.spec, cfg.hand)
         obj_body, obj_joint, obj_shape, variants = add_object(world, cfg.object)
         builder = newton.ModelBuilder(gravity=(0.0, 0.0, -GRAVITY))
-        newton.solvers.SolverMuJoCo.register_custom_attributes(builder)
+        newton.solvers.SolverMuJoCo.register_custom_attributes(builder)  # the links' gravcomp, replicated
         builder.rigid_gap = cfg.rigid_gap
         builder.replicate(world, n)
         self.model = builder.finalize(device=self.device)
