@@ -33,7 +33,10 @@ t0=${CALL_T0:-$(date +%s)}
 left() { echo $((call_s - ($(date +%s) - t0))); }
 cubins() { find "${WARP_CACHE_PATH:-/nonexistent}" -name '*.cubin' 2>/dev/null | wc -l; }
 note() { echo "$*" | tee -a "$out/call.txt"; }
-note "gpu_call $stage: $(date -u +%FT%TZ), commit $(git rev-parse --short HEAD 2>/dev/null), $(nvidia-smi -L 2>/dev/null | head -1)"
+# the code that ran: the device's copy of the working tree may carry stale git metadata (2026-12-21 it
+# printed the previous session's commit), so also a hash of the sources, which `bash
+# benchmarks/source_hash.sh` here gives for a commit's tree
+note "gpu_call $stage: $(date -u +%FT%TZ), commit $(git rev-parse --short HEAD 2>/dev/null) (git metadata), sources $(bash benchmarks/source_hash.sh), $(nvidia-smi -L 2>/dev/null | head -1)"
 if [ "$stage" = first ]; then
   n0=$(cubins)
   s=$(date +%s)
