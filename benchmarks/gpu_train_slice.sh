@@ -37,7 +37,8 @@ if [ -n "${CACHE_IN:-}" ]; then
     mkdir -p "$WARP_CACHE_PATH" && tar -C "$WARP_CACHE_PATH" -xJf "$CACHE_IN" && echo "gpu_train_slice: Warp cache from $CACHE_IN"
   fi
 fi
-if [ -n "${CKPT_IN:-}" ] && ! ls "$run"/checkpoints/epoch_*.pt >/dev/null 2>&1; then
+checkpoints() { ls "$run"/checkpoints/epoch_*.pt 2>/dev/null; }
+if [ -n "${CKPT_IN:-}" ] && [ -z "$(checkpoints)" ]; then
   first=$(ls "$CKPT_IN"/epoch_*.pt.part.* 2>/dev/null | tail -1)  # the latest epoch's pieces
   if [ -z "$first" ]; then echo "gpu_train_slice: no epoch_*.pt.part.* in $CKPT_IN" >&2; exit 2; fi
   ckpt=$(basename "${first%.part.*}")
@@ -46,10 +47,8 @@ if [ -n "${CKPT_IN:-}" ] && ! ls "$run"/checkpoints/epoch_*.pt >/dev/null 2>&1; 
   [ -f "$CKPT_IN/log.csv" ] && cp "$CKPT_IN/log.csv" "$run/log.csv"
   echo "gpu_train_slice: resuming from $ckpt (carried in $CKPT_IN)"
 fi
-# shellcheck disable=SC2086  # EXTRA is a list of words
 # --max-minutes stops cleanly with a checkpoint before the slice's time is up (no lost epochs)
 minutes=$(python -c "print($secs / 60)")
-checkpoints() { ls "$run"/checkpoints/epoch_*.pt 2>/dev/null; }
 # bounded() CMD..: CMD, stopped at DEADLINE (when set; 124 without running it once past it)
 bounded() {
   if [ -z "${DEADLINE:-}" ]; then "$@"; return; fi
@@ -59,6 +58,7 @@ bounded() {
 }
 resume=$(checkpoints)
 set -f  # EXTRA's words are --set overrides such as env.schedule=[200,100], never file patterns
+# shellcheck disable=SC2086  # EXTRA is a list of words
 if [ -n "$resume" ]; then
   bounded python -m forcegrip_rl.recipes.ppo --resume "$run" --max-minutes "$minutes" --wandb disabled \
     --set run.progress=false ${EXTRA:-} >"$out/train.txt" 2>&1

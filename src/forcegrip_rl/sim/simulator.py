@@ -273,7 +273,6 @@ class HandSimulator:
         hand = add_hand(world, self.spec, cfg.hand)
         obj_body, obj_joint, obj_shape, variants = add_object(world, cfg.object)
         builder = newton.ModelBuilder(gravity=(0.0, 0.0, -GRAVITY))
-        newton.solvers.SolverMuJoCo.register_custom_attributes(builder)  # the links' gravcomp, replicated
         builder.rigid_gap = cfg.rigid_gap
         builder.replicate(world, n)
         self.model = builder.finalize(device=self.device)
