@@ -4,7 +4,7 @@
 # the device tool's 8-file limit.
 #   first: the whole training loop at 8192 envs on recipes/c1_stiff.toml (train_throughput.py: the
 #          split, memory, the solver's iteration tail; it also compiles the kernels the slice needs),
-#          the simulator alone with the moving wrist and with a mocap one (wrist_cost.jsonl), then a slice of the chain on that recipe (gpu_train_slice.sh) with its evaluation: the chain's
+#          then a slice of the chain on that recipe (gpu_train_slice.sh) with its evaluation: the chain's
 #          first, or the next after the pieces committed in benchmarks/chains/c1_stiff.
 #   next:  (a later call on the same warm machine) the update levers on a synthetic rollout
 #          (gpu_update_levers.sh, SYNTH=1), then the chain's next slice, resumed from /tmp/runs.
@@ -44,14 +44,6 @@ if [ "$stage" = first ]; then
     --recipe "$recipe" --out "$out/train_throughput.jsonl" 2>&1 | grep -v '^Module' | tail -4
   rc=${PIPESTATUS[0]}
   note "train_throughput: rc $rc, $(($(date +%s) - s)) s, cubins $n0 -> $(cubins)"
-  # the moving wrist's cost (HandConfig.wrist_mass: 35 DoFs per world, against 29 for a mocap wrist),
-  # simulator alone, same call
-  s=$(date +%s)
-  for wrist in "" env.sim.hand.wrist_mass=0; do
-    timeout 100 python benchmarks/throughput.py --mode sim --worlds "$worlds" --decisions 120 --recipe "$recipe" \
-      ${wrist:+--set "$wrist"} --out "$out/wrist_cost.jsonl" 2>&1 | grep '^{' | tail -1 | cut -c1-160
-  done
-  note "wrist cost: $(($(date +%s) - s)) s"
 else
   s=$(date +%s)
   SYNTH=1 timeout 200 bash benchmarks/gpu_update_levers.sh "$worlds" base im2col im2colbf16 cl3d | tail -3
