@@ -2,8 +2,8 @@
 # One device call of the GPU plan (benchmarks/chains/README.md), its stages in order of value, each
 # given what is left of the call's time, everything it writes gathered so that it comes back through
 # the device tool's 8-file limit.
-#   first: the whole training loop at 8192 envs on recipes/c1_stiff.toml (train_throughput.py: the
-#          split, memory, the solver's iteration tail; it also compiles the kernels the slice needs),
+#   first: the simulator alone at 8192 worlds on recipes/c1_stiff.toml's physics with the solver's
+#          iteration cap at 20, 14 and 10 (solver_cap.jsonl; the whole loop's split is measured, RESULTS.md),
 #          then a slice of the chain on that recipe (gpu_train_slice.sh) with its evaluation: the chain's
 #          first, or the next after the pieces committed in benchmarks/chains/c1_stiff.
 #   next:  (a later call on the same warm machine) the update levers on a synthetic rollout
@@ -38,12 +38,16 @@ note() { echo "$*" | tee -a "$out/call.txt"; }
 # benchmarks/source_hash.sh` here gives for a commit's tree
 note "gpu_call $stage: $(date -u +%FT%TZ), commit $(git rev-parse --short HEAD 2>/dev/null) (git metadata), sources $(bash benchmarks/source_hash.sh), $(nvidia-smi -L 2>/dev/null | head -1)"
 if [ "$stage" = first ]; then
+  # the solver's iteration cap (RESULTS.md "The solver's iteration tail": 14 keeps the CPU fidelity, 10
+  # does not), the simulator alone at 8192 worlds on the chain's physics, same call; it also compiles
+  # the kernels the slice needs
   n0=$(cubins)
   s=$(date +%s)
-  timeout 220 python benchmarks/train_throughput.py --worlds "$worlds" --epochs 2 --tf32 --fused-adam \
-    --recipe "$recipe" --out "$out/train_throughput.jsonl" 2>&1 | grep -v '^Module' | tail -4
-  rc=${PIPESTATUS[0]}
-  note "train_throughput: rc $rc, $(($(date +%s) - s)) s, cubins $n0 -> $(cubins)"
+  for cap in 20 14 10; do
+    timeout 100 python benchmarks/throughput.py --mode sim --worlds "$worlds" --decisions 120 --recipe "$recipe" \
+      --set env.sim.solver_iterations=$cap --out "$out/solver_cap.jsonl" 2>&1 | grep '^{' | tail -1 | cut -c1-160
+  done
+  note "solver cap: $(($(date +%s) - s)) s, cubins $n0 -> $(cubins)"
 else
   s=$(date +%s)
   SYNTH=1 timeout 200 bash benchmarks/gpu_update_levers.sh "$worlds" base im2col im2colbf16 cl3d | tail -3
