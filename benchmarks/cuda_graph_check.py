@@ -6,8 +6,13 @@ substeps a decision ends in the other buffer; one graph replayed from the wrong 
 step every decision and loses resets (found by a review on 2026-12-21, fixed by one graph per start
 buffer). This runs two simulators built alike, one with ``cuda_graph`` and one without, through the same
 random actions and a partial reset, for even and odd ``substeps``, and prints the largest difference of
-their joint coordinates and grip. Expected: at round-off (contacts' atomic sums), every row, where the
-single graph had differed by whole physics steps at odd ``substeps``. CPU has no graphs: CUDA only.
+their joint coordinates after the first decision and at the end, and of the grip over the run, beside the same numbers
+for two plain runs (the noise floor: contacts' atomic sums make GPU runs differ in the last bits, and
+contacts amplify that over decisions). A wrong graph differs from the first decision on (a dropped
+physics step moves every world); chaos starts at round-off and grows. Expected: graph and plain alike at
+the first decision and within the noise floor's growth after. CPU has no graphs: CUDA only.
+(2026-12-21, H100, the earlier two columns only: 0.072 rad / 0.0044 kgf at 4 substeps, 1.81 / 10.9 at 3,
+3.47 / 9.65 at 1, without a floor to tell chaos from a wrong graph.)
 
     PYTHONPATH=src python benchmarks/cuda_graph_check.py [--worlds 64] [--decisions 30] [--device cpu]
 """
@@ -24,9 +29,10 @@ from forcegrip_rl.sim import HandSimulator, SimConfig
 
 def run(
     substeps: int, cuda_graph: bool, worlds: int, decisions: int, device: str
-) -> tuple[torch.Tensor, torch.Tensor, int]:
-    """The final joint coordinates (N, C), the grip per decision (T, N) [kgf] of one simulator
-    (decisions of 1/30 s) and the number of CUDA graphs it captured (0: it stepped without one)."""
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, int]:
+    """The joint coordinates (N, C) after the first and the last decision, the grip per decision (T, N)
+    [kgf] of one simulator (decisions of 1/30 s) and the number of CUDA graphs it captured (0: it stepped
+    without one)."""
     cfg = SimConfig(
         num_worlds=worlds,
         device=device,
@@ -38,13 +44,15 @@ def run(
     sim = HandSimulator(cfg)
     sim.reset()
     g = torch.Generator(device=device).manual_seed(1)
-    grip = []
+    grip, q_first = [], None
     for t in range(decisions):
         sim.step(torch.rand(worlds, 23, generator=g, device=device) * 2.0 - 1.5)  # mostly closing
         if t == decisions // 2:
             sim.reset(torch.arange(worlds, device=device) % 2 == 0)
         grip.append(sim.grip_kgf.clone())
-    return sim._torch_state(sim.state_0)[0].clone(), torch.stack(grip), len(sim._graphs)
+        if t == 0:
+            q_first = sim._torch_state(sim.state_0)[0].clone()
+    return q_first, sim._torch_state(sim.state_0)[0].clone(), torch.stack(grip), len(sim._graphs)
 
 
 def main(argv=None) -> int:
@@ -59,15 +67,21 @@ def main(argv=None) -> int:
             file=sys.stderr,
         )
         return 2
-    print("| substeps | graphs captured | max abs joint_q diff [rad or m] | max abs grip diff [kgf] |")
-    print("|---|---|---|---|")
+    print(
+        "| substeps | graphs captured | joint_q diff after decision 1, graph vs plain / plain vs plain [rad or m] "
+        "| final joint_q diff, same pairs | max grip diff over the run, same pairs [kgf] |"
+    )
+    print("|---|---|---|---|---|")
     rc = 0
     for substeps in (4, 3, 1):
-        q_graph, grip_graph, graphs = run(substeps, True, args.worlds, args.decisions, args.device)
-        q_plain, grip_plain, _ = run(substeps, False, args.worlds, args.decisions, args.device)
-        dq = float((q_graph - q_plain).abs().max())
-        dg = float((grip_graph - grip_plain).abs().max())
-        print(f"| {substeps} | {graphs} | {dq:.3g} | {dg:.3g} |", flush=True)
+        q1_graph, q_graph, grip_graph, graphs = run(substeps, True, args.worlds, args.decisions, args.device)
+        q1_plain, q_plain, grip_plain, _ = run(substeps, False, args.worlds, args.decisions, args.device)
+        q1_floor, q_floor, grip_floor, _ = run(substeps, False, args.worlds, args.decisions, args.device)
+        first = [float((q - q1_plain).abs().max()) for q in (q1_graph, q1_floor)]
+        final = [float((q - q_plain).abs().max()) for q in (q_graph, q_floor)]
+        most = [float((g - grip_plain).abs().max()) for g in (grip_graph, grip_floor)]
+        cells = " | ".join(f"{a:.3g} / {b:.3g}" for a, b in (first, final, most))
+        print(f"| {substeps} | {graphs} | {cells} |", flush=True)
         if args.device.startswith("cuda") and graphs == 0:  # the capture fell back: nothing was compared
             print(f"cuda_graph_check: no graph was captured at {substeps} substeps", file=sys.stderr)
             rc = 1

@@ -2,12 +2,11 @@
 # One device call of the GPU plan (benchmarks/chains/README.md), its stages in order of value, each
 # given what is left of the call's time, everything it writes gathered so that it comes back through
 # the device tool's 8-file limit.
-#   first: the simulator alone at 8192 worlds on recipes/c1_stiff.toml's physics with the solver's
-#          iteration cap at 20, 14 and 10 (solver_cap.jsonl; the whole loop's split is measured, RESULTS.md),
-#          then a slice of the chain on that recipe (gpu_train_slice.sh) with its evaluation: the chain's
-#          first, or the next after the pieces committed in benchmarks/chains/c1_stiff.
-#   next:  (a later call on the same warm machine) the update levers on a synthetic rollout
-#          (gpu_update_levers.sh, SYNTH=1), then the chain's next slice, resumed from /tmp/runs.
+#   first: cuda_graph_check.py (the CUDA-graph path against plain launches, with a noise floor), then a
+#          slice of the chain on recipes/c1_stiff.toml (gpu_train_slice.sh) with its evaluation, from the
+#          pieces committed in benchmarks/chains/c1_stiff (none: a new chain). The loop's split, the
+#          update levers and the solver cap were measured on 2026-12-21 (RESULTS.md).
+#   next:  (a later call on the same warm machine) the chain's next slice, resumed from /tmp/runs.
 # Before `first`: `. .device/p2/gpu-env.sh`, the Warp cache unpacked into $WARP_CACHE_PATH. Before
 # `next`: `export PYTHONPATH=/tmp/gpu-site:$PWD/src WARP_CACHE_PATH=/tmp/wc`.
 # CALL_S (default 570): the seconds this call may use, under the tool's 600 s limit, counted from
@@ -15,9 +14,9 @@
 # command so that unpacking the bundle and the cache counts too. EVAL_S (default
 # 150): kept for the slice's evaluation. What comes back in $OUT: the checkpoint pieces
 # (epoch_*.pt.part.*), the Warp cache (first only), and results.tar (log.csv, train.txt, eval/,
-# the benchmark lines, call.txt: each stage's seconds and the count of compiled kernels).
-# WORLDS (default 8192: the benchmarks' N) and SLICE_EXTRA (more --set overrides for the slice) serve
-# a small CPU trial of this script.
+# the graph check's table, call.txt: each stage's seconds and the count of compiled kernels).
+# SLICE_EXTRA (more --set overrides for the slice) serves a small CPU trial of this script (the graph
+# check needs CUDA and says so).
 #   bash benchmarks/gpu_call.sh first|next
 set -uo pipefail
 stage=${1:-}
@@ -26,7 +25,6 @@ out=${OUT:-gpu_out}
 mkdir -p "$out"
 call_s=${CALL_S:-570}
 eval_s=${EVAL_S:-150}
-worlds=${WORLDS:-8192}
 recipe=recipes/c1_stiff.toml
 run=/tmp/runs/c1_stiff
 t0=${CALL_T0:-$(date +%s)}
@@ -38,21 +36,12 @@ note() { echo "$*" | tee -a "$out/call.txt"; }
 # benchmarks/source_hash.sh` here gives for a commit's tree
 note "gpu_call $stage: $(date -u +%FT%TZ), commit $(git rev-parse --short HEAD 2>/dev/null) (git metadata), sources $(bash benchmarks/source_hash.sh), $(nvidia-smi -L 2>/dev/null | head -1)"
 if [ "$stage" = first ]; then
-  # the solver's iteration cap (RESULTS.md "The solver's iteration tail": 14 keeps the CPU fidelity, 10
-  # does not), the simulator alone at 8192 worlds on the chain's physics, same call; it also compiles
-  # the kernels the slice needs
-  n0=$(cubins)
+  # the CUDA-graph path against plain launches, with the plain-vs-plain floor (RESULTS.md "The CUDA-graph
+  # step path": the odd-substep rows differed beyond round-off on 2026-12-21, without a floor)
   s=$(date +%s)
-  for cap in 20 14 10; do
-    timeout 100 python benchmarks/throughput.py --mode sim --worlds "$worlds" --decisions 120 --recipe "$recipe" \
-      --set env.sim.solver_iterations=$cap --out "$out/solver_cap.jsonl" 2>&1 | grep '^{' | tail -1 | cut -c1-160
-  done
-  note "solver cap: $(($(date +%s) - s)) s, cubins $n0 -> $(cubins)"
-else
-  s=$(date +%s)
-  SYNTH=1 timeout 200 bash benchmarks/gpu_update_levers.sh "$worlds" base im2col im2colbf16 cl3d | tail -3
+  timeout 150 python benchmarks/cuda_graph_check.py 2>&1 | grep '^|' | tee "$out/cuda_graph_check.md"
   rc=${PIPESTATUS[0]}
-  note "update levers: rc $rc, $(($(date +%s) - s)) s"
+  note "cuda_graph_check: rc $rc, $(($(date +%s) - s)) s"
 fi
 train_s=$(($(left) - eval_s))
 if [ "$train_s" -ge 60 ]; then

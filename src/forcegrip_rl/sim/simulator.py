@@ -120,7 +120,8 @@ class PhysicsConfig:
     weights a finger sinks in instead of pushing (full closure about 1 kgf); see docs/choices.md."""
     cuda_graph: bool = True
     """Capture the decision's physics steps in a CUDA graph (CUDA only; an odd ``substeps`` ends a
-    decision in the other state buffer, so it keeps two graphs, one per start buffer;
+    decision in the other state buffer, so it keeps two graphs, one per start buffer, and warns: those
+    differed from plain launches on the GPU beyond round-off, 2026-12-21, not yet told from chaos;
     ``benchmarks/cuda_graph_check.py`` compares the graphs with plain launches)."""
     hand: HandConfig = field(default_factory=HandConfig)
     object: ObjectConfig = field(default_factory=ObjectConfig)
@@ -434,6 +435,14 @@ class HandSimulator:
         self._mj_obj_dof = int(mjm.body_dofadr.numpy()[self._mj_obj_body])
         self._graphs = {}  # id of the state buffer a decision starts from -> the CUDA graph of its steps
         self._use_graphs = self.cfg.cuda_graph
+        if self._use_graphs and self.device.is_cuda and self.cfg.substeps % 2:
+            warnings.warn(
+                f"substeps={self.cfg.substeps} is odd: its two alternating CUDA graphs differed from plain launches "
+                "beyond round-off on an H100 (benchmarks/RESULTS.md, 'The CUDA-graph step path'), not yet told "
+                "from chaos; set SimConfig.cuda_graph=False for plain launches",
+                RuntimeWarning,
+                stacklevel=2,
+            )
         self._t_mj_body_mass = wp.to_torch(mjm.body_mass)
         self._t_mj_body_inertia = wp.to_torch(mjm.body_inertia)
         self._drive = self._drive_constants()
