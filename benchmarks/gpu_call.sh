@@ -3,8 +3,8 @@
 # given what is left of the call's time, everything it writes gathered so that it comes back through
 # the device tool's 8-file limit.
 #   first: cuda_graph_check.py (the CUDA-graph path against plain launches, with a noise floor), then a
-#          slice of the chain on recipes/c1_stiff.toml (gpu_train_slice.sh) with its evaluation, from the
-#          pieces committed in benchmarks/chains/c1_stiff (none: a new chain). The loop's split, the
+#          slice of the chain (CHAIN below) with its evaluation (gpu_train_slice.sh), from the pieces
+#          committed in benchmarks/chains/$CHAIN (none: a new chain). The loop's split, the
 #          update levers and the solver cap were measured on 2026-12-21 (RESULTS.md).
 #   next:  (a later call on the same warm machine) the chain's next slice, resumed from /tmp/runs.
 # Before `first`: `. .device/p2/gpu-env.sh`, the Warp cache unpacked into $WARP_CACHE_PATH. Before
@@ -25,8 +25,14 @@ out=${OUT:-gpu_out}
 mkdir -p "$out"
 call_s=${CALL_S:-570}
 eval_s=${EVAL_S:-150}
-recipe=recipes/c1_stiff.toml
-run=/tmp/runs/c1_stiff
+# CHAIN (default c1 since 2026-12-21: RESULTS.md, "The c1_stiff chain", why): which chain the slices
+# continue, recipes/$CHAIN.toml into /tmp/runs/$CHAIN from the pieces in benchmarks/chains/$CHAIN; the c1
+# chain's checkpoint is kept once, as policies/c1.pt (epoch 143), until a slice returns newer pieces
+chain_name=${CHAIN:-c1}
+recipe=recipes/$chain_name.toml
+run=/tmp/runs/$chain_name
+chain=$PWD/benchmarks/chains/$chain_name
+[ -f "$recipe" ] && [ -d "$chain" ] || { echo "gpu_call: CHAIN=$chain_name has no $recipe or $chain" >&2; exit 2; }
 t0=${CALL_T0:-$(date +%s)}
 left() { echo $((call_s - ($(date +%s) - t0))); }
 cubins() { find "${WARP_CACHE_PATH:-/nonexistent}" -name '*.cubin' 2>/dev/null | wc -l; }
@@ -48,8 +54,12 @@ if [ "$train_s" -ge 60 ]; then
   s=$(date +%s)
   [ "$stage" = first ] && keep=1 || keep=
   # the chain's committed pieces (a later session on a fresh machine) continue it; none: a new chain
-  chain=$PWD/benchmarks/chains/c1_stiff
-  ls "$chain"/epoch_*.pt.part.* >/dev/null 2>&1 && ckpt_in=$chain || ckpt_in=
+  ckpt_in=
+  if ls "$chain"/epoch_*.pt.part.* >/dev/null 2>&1; then
+    ckpt_in=$chain
+  elif [ "$chain_name" = c1 ]; then
+    ckpt_in=/tmp/chain_c1 && mkdir -p $ckpt_in && cp policies/c1.pt $ckpt_in/epoch_000143.pt.part.00 && cp "$chain/log.csv" $ckpt_in/
+  fi
   # DEADLINE: the slice's steps end before the packing below, which must run before the tool's limit
   CKPT_IN=$ckpt_in RECIPE=$recipe KEEP_CACHE=$keep EVAL_EPISODES=${EVAL_EPISODES:-2048} DEADLINE=$((t0 + call_s - 15)) \
     EXTRA="--set env.schedule=[200,100] --set run.epochs=600 ${SLICE_EXTRA:-}" \
