@@ -2,7 +2,8 @@
 # One device call of the GPU plan (benchmarks/chains/README.md), its stages in order of value, each
 # given what is left of the call's time, everything it writes gathered so that it comes back through
 # the device tool's 8-file limit.
-#   first: cuda_graph_check.py (the CUDA-graph path against plain launches, with a noise floor), then a
+#   first: cuda_graph_check.py (the CUDA-graph path against plain launches, with a noise floor), the
+#          solver's iteration cap under a learned grasp (solver_sweep.py --policy policies/c1.pt), then a
 #          slice of the chain (CHAIN below) with its evaluation (gpu_train_slice.sh), from the pieces
 #          committed in benchmarks/chains/$CHAIN (none: a new chain). The loop's split, the
 #          update levers and the solver cap were measured on 2026-12-21 (RESULTS.md).
@@ -48,6 +49,14 @@ if [ "$stage" = first ]; then
   timeout 150 python benchmarks/cuda_graph_check.py 2>&1 | grep '^|' | tee "$out/cuda_graph_check.md"
   rc=${PIPESTATUS[0]}
   note "cuda_graph_check: rc $rc, $(($(date +%s) - s)) s"
+  # the iteration cap under a learned grasp (the scripted load's tail is too short to bind: RESULTS.md,
+  # "The iteration cap, measured"): policies/c1.pt records the load at 8192 worlds, each setting replays it
+  s=$(date +%s)
+  timeout 190 python benchmarks/solver_sweep.py --worlds 8192 --decisions 60 --policy policies/c1.pt \
+    --recipe recipes/c1.toml --only baseline,gapfix_it14,gapfix_it12 --breakdown none --max-minutes 2.5 \
+    --out "$out/solver_cap_policy.jsonl" 2>&1 | grep -v '^Module' | grep -v '^{' | tail -6
+  rc=${PIPESTATUS[0]}
+  note "solver cap under the learned grasp: rc $rc, $(($(date +%s) - s)) s"
 fi
 train_s=$(($(left) - eval_s))
 if [ "$train_s" -ge 60 ]; then
