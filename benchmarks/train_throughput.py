@@ -16,7 +16,9 @@ Levers (off by default, each a flag) let a change be measured against the baseli
     python benchmarks/train_throughput.py --worlds 4096 8192 --epochs 3 [--tf32] [--fused-adam] [--bf16] [--compile]
         [--model gvs_channels=(8,16)] [--profile 25]
 
-``--synthetic`` times normalizer, GAE and update alone on synthetic rollouts of the same keys and
+``--init CHECKPOINT`` starts from a trained agent in its own env (its physics, curriculum and phase), so
+that collection pays for a learned grasp's solver work (a fresh agent's grasp is light: in a training run
+collection slowed 1.3x as the policy learned to hold, RESULTS.md). ``--synthetic`` times normalizer, GAE and update alone on synthetic rollouts of the same keys and
 shapes (no env: nothing to compile, seconds on a fresh GPU machine). ``--model KEY=VALUE`` changes the network (a ModelConfig field, Python literal), e.g. a cheaper global
 voxel encoder; ``--profile K`` adds the K operators with the most device time in one more update
 (torch.profiler), so that the update's milliseconds can be attributed.
@@ -53,7 +55,16 @@ def bench(n: int, args) -> dict:
     if args.tf32:
         torch.backends.cuda.matmul.allow_tf32 = True
         torch.backends.cudnn.allow_tf32 = True
-    agent = make_agent(ModelConfig(**args.model), device)
+    ckpt = None
+    if args.init:  # a trained agent, in its own env: its physics, curriculum and phase (a learned grasp's load)
+        from forcegrip_rl.recipes.trained import checkpoint_env, load_agent
+        from forcegrip_rl.runs import load_checkpoint
+
+        ckpt = load_checkpoint(args.init)
+        _, agent = load_agent(ckpt, device)
+        agent.train()
+    else:
+        agent = make_agent(ModelConfig(**args.model), device)
     ppo = PPOConfig(
         rollout_steps=args.rollout,
         update_epochs=args.update_epochs,
@@ -75,9 +86,16 @@ def bench(n: int, args) -> dict:
         torch.cuda.reset_peak_memory_stats(device)
     if args.synthetic:
         return bench_update_alone(n, args, agent, loss_module, optimizer, gae, ppo)
-    physics = load_config(args.recipe).env.sim if args.recipe else PhysicsConfig()
-    env = make_env(EnvConfig(curriculum=args.curriculum, sim=physics), n, device, 0)
-    env.curriculum.advance(0)
+    if ckpt is not None:
+        env = checkpoint_env(load_agent(ckpt, device)[0], ckpt, n, device, 0, {"sim": args.sim})
+    else:
+        physics = load_config(args.recipe).env.sim if args.recipe else PhysicsConfig()
+        try:
+            physics = dataclasses.replace(physics, **args.sim)
+        except TypeError as e:  # a key that PhysicsConfig has not
+            raise SystemExit(f"train_throughput: --sim: {e}") from None
+        env = make_env(EnvConfig(curriculum=args.curriculum, sim=physics), n, device, 0)
+        env.curriculum.advance(0)
     td = env.reset()
     epochs = []
     batch = None
@@ -143,6 +161,8 @@ def row_header(mode: str, n: int, args, agent) -> dict:
         "update_epochs": args.update_epochs,
         "minibatches": args.minibatches,
         "recipe": args.recipe,
+        "init": args.init,
+        "sim": args.sim,
         "levers": {
             "tf32": args.tf32,
             "fused_adam": args.fused_adam,
@@ -242,13 +262,14 @@ def profile_update(device, fn, top: int) -> list[dict]:
     ]
 
 
-def model_overrides(items: list[str]) -> dict:
-    """``KEY=VALUE`` strings (VALUE a Python literal) as ModelConfig keyword arguments."""
+def model_overrides(items: list[str], flag: str = "--model") -> dict:
+    """``KEY=VALUE`` strings (VALUE a Python literal) as keyword arguments (of ModelConfig for
+    ``--model``, of PhysicsConfig for ``--sim``)."""
     out = {}
     for item in items:
         key, sep, value = item.partition("=")
         if not sep:
-            raise SystemExit(f"train_throughput: --model wants KEY=VALUE, got {item!r}")
+            raise SystemExit(f"train_throughput: {flag} wants KEY=VALUE, got {item!r}")
         try:
             out[key] = ast.literal_eval(value)
         except (ValueError, SyntaxError):  # a bare word, e.g. activation=relu
@@ -272,16 +293,39 @@ def main(argv=None) -> int:
     p.add_argument("--bf16", action="store_true", help="bf16 autocast of the loss's forward passes")
     p.add_argument("--compile", action="store_true", help="torch.compile of the loss's forward passes")
     p.add_argument("--model", action="append", default=[], metavar="KEY=VALUE", help="ModelConfig override")
+    p.add_argument(
+        "--sim",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="PhysicsConfig override, e.g. solver_iterations=14",
+    )
     p.add_argument("--profile", type=int, default=0, metavar="K", help="also profile one update: top K ops")
     p.add_argument(
         "--synthetic", action="store_true", help="the update alone on synthetic rollouts (no env, no physics compile)"
     )
+    p.add_argument(
+        "--init",
+        default=None,
+        metavar="CHECKPOINT",
+        help="start from a trained agent in its own env (physics, curriculum, phase): the loop under a learned grasp",
+    )
     p.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     p.add_argument("--out", default=None, help="append JSON lines here")
     args = p.parse_args(argv)
+    if args.init and (args.model or args.recipe or args.synthetic):
+        p.error(
+            "--init takes the network and the physics from the checkpoint: leave out --model, --recipe and --synthetic"
+        )
     args.model = model_overrides(args.model)
+    args.sim = model_overrides(args.sim, "--sim")
+    from forcegrip_rl.recipes.config import ConfigError
+
     for n in args.worlds:
-        row = bench(n, args)
+        try:
+            row = bench(n, args)
+        except ConfigError as e:  # a bad --sim key or value on the checkpoint's config
+            raise SystemExit(f"train_throughput: {e}") from None
         emit(row, args.out)
     return 0
 
