@@ -8,7 +8,7 @@
 #          committed in benchmarks/chains/$CHAIN (none: a new chain). The loop's split, the
 #          update levers and the solver cap were measured on 2026-12-21 (RESULTS.md).
 #   next:  (a later call on the same warm machine) the whole loop at 8192 envs from policies/c1.pt
-#          (train_throughput.py --init, solver cap 20 and 14), then the chain's next slice, resumed from /tmp/runs.
+#          (train_throughput.py --init, solver cap 20 and 14; the machine's first `next` only), then the chain's next slice, resumed from /tmp/runs.
 # Before `first`: `. .device/p2/gpu-env.sh`, the Warp cache unpacked into $WARP_CACHE_PATH. Before
 # `next`: `export PYTHONPATH=/tmp/gpu-site:$PWD/src WARP_CACHE_PATH=/tmp/wc`.
 # CALL_S (default 570): the seconds this call may use, under the tool's 600 s limit, counted from
@@ -58,14 +58,15 @@ if [ "$stage" = first ]; then
     --out "$out/solver_cap_policy.jsonl" 2>&1 | grep -v '^Module' | grep -v '^{' | tail -6
   rc=${PIPESTATUS[0]}
   note "solver cap under the learned grasp: rc $rc, $(($(date +%s) - s)) s"
-else
-  # the whole loop at 8192 envs from a trained agent (collection pays for a learned grasp; the 2026-12-21 row
-  # started from a fresh one), on the default physics, beside the solver's cap at 14
+elif [ ! -f /tmp/gpu_call_loop.done ]; then
+  # once per machine: the whole loop at 8192 envs from a trained agent (collection pays for a learned grasp;
+  # the 2026-12-21 row started from a fresh one), on the default physics, beside the solver's cap at 14
   s=$(date +%s)
   for cap in "" 14; do
     timeout 110 python benchmarks/train_throughput.py --worlds 8192 --epochs 2 --tf32 --fused-adam --init policies/c1.pt \
       ${cap:+--sim solver_iterations=$cap} --out "$out/train_throughput_init.jsonl" 2>&1 | grep '^{' | cut -c1-200
   done
+  touch /tmp/gpu_call_loop.done
   note "loop from policies/c1.pt: $(($(date +%s) - s)) s"
 fi
 train_s=$(($(left) - eval_s))
