@@ -8,7 +8,8 @@
 #          committed in benchmarks/chains/$CHAIN (none: a new chain). The loop's split, the
 #          update levers and the solver cap were measured on 2026-12-21 (RESULTS.md).
 #   next:  (a later call on the same warm machine) the whole loop at 8192 envs from policies/c1.pt
-#          (train_throughput.py --init, solver cap 20 and 14; the machine's first `next` only), then the chain's next slice, resumed from /tmp/runs.
+#          (train_throughput.py --init, solver cap 20 and 14) and the MLP global-voxel encoder's update
+#          (gpu_update_levers.sh base gvsmlp), the machine's first `next` only, then the chain's next slice, resumed from /tmp/runs.
 # Before `first`: `. .device/p2/gpu-env.sh`, the Warp cache unpacked into $WARP_CACHE_PATH. Before
 # `next`: `export PYTHONPATH=/tmp/gpu-site:$PWD/src WARP_CACHE_PATH=/tmp/wc`.
 # CALL_S (default 570): the seconds this call may use, under the tool's 600 s limit, counted from
@@ -66,8 +67,10 @@ elif [ ! -f /tmp/gpu_call_loop.done ]; then
     timeout 110 python benchmarks/train_throughput.py --worlds 8192 --epochs 2 --tf32 --fused-adam --init policies/c1.pt \
       ${cap:+--sim solver_iterations=$cap} --out "$out/train_throughput_init.jsonl" 2>&1 | grep '^{' | cut -c1-200
   done
+  # the MLP global-voxel encoder against the CNN, update alone (RESULTS.md, "The MLP global-voxel encoder")
+  SYNTH=1 timeout 150 bash benchmarks/gpu_update_levers.sh 8192 base gvsmlp | tail -1 | cut -c1-200
   touch /tmp/gpu_call_loop.done
-  note "loop from policies/c1.pt: $(($(date +%s) - s)) s"
+  note "loop from policies/c1.pt and the gvsmlp lever: $(($(date +%s) - s)) s"
 fi
 train_s=$(($(left) - eval_s))
 if [ "$train_s" -ge 60 ]; then

@@ -13,14 +13,14 @@
 # cl3d keeps the global-voxel convolutions channels-last (model.gvs_channels_last: no layout transposes),
 # cl3dbf16 the same with gvs_bf16. im2col computes them as matrix products of their patches
 # (model.gvs_im2col: no cuDNN convolution), im2colbf16 the same with gvs_bf16.
-#   [EPOCHS=2] [SYNTH=1] bash benchmarks/gpu_update_levers.sh [N] [VARIANT ...]   (base bf16 gvs8 mb2 gvsbf16 compile cl3d cl3dbf16 im2col im2colbf16)
+#   [EPOCHS=2] [SYNTH=1] bash benchmarks/gpu_update_levers.sh [N] [VARIANT ...]   (base bf16 gvs8 mb2 gvsbf16 compile cl3d cl3dbf16 im2col im2colbf16 gvsmlp)
 set -uo pipefail
 n=${1:-8192}
 if ! [[ $n =~ ^[0-9]+$ ]]; then echo "gpu_update_levers: N must be a number of worlds, got '$n'" >&2; exit 2; fi
 shift || true
 variants=${*:-base im2col cl3d im2colbf16 gvsbf16 cl3dbf16}
 for v in $variants; do
-  case $v in base | bf16 | gvs8 | mb2 | gvsbf16 | compile | cl3d | cl3dbf16 | im2col | im2colbf16) ;; *) echo "gpu_update_levers: unknown variant '$v' (base, bf16, gvs8, mb2, gvsbf16, compile, cl3d, cl3dbf16, im2col, im2colbf16)" >&2; exit 2 ;; esac
+  case $v in base | bf16 | gvs8 | mb2 | gvsbf16 | compile | cl3d | cl3dbf16 | im2col | im2colbf16 | gvsmlp) ;; *) echo "gpu_update_levers: unknown variant '$v' (base, bf16, gvs8, mb2, gvsbf16, compile, cl3d, cl3dbf16, im2col, im2colbf16, gvsmlp)" >&2; exit 2 ;; esac
 done
 synth=()
 [ "${SYNTH:-0}" = 1 ] && synth=(--synthetic)
@@ -38,6 +38,7 @@ for v in $variants; do
     gvs8) run --model "gvs_channels=(8,16)" ;;
     mb2) run --minibatches 2 ;;
     gvsbf16) run --model gvs_bf16=True ;;
+    gvsmlp) run --model gvs_encoder=mlp ;;
     compile) run --compile ;;
     cl3d) run --model gvs_channels_last=True ;;
     cl3dbf16) run --model gvs_channels_last=True --model gvs_bf16=True ;;

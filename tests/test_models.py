@@ -263,3 +263,38 @@ def test_gvs_bf16_is_a_model_setting_and_the_export_is_float32():
     assert agent.policy_net.encoder.gvs.bf16 and agent.critic.module.encoder.gvs.bf16
     flat = FlatPolicy(agent)
     assert not flat.net.encoder.gvs.bf16 and agent.policy_net.encoder.gvs.bf16  # the copy, not the agent
+
+
+def test_gvs_mlp_encoder_reads_the_grid_with_fewer_weights():
+    """``gvs_encoder = "mlp"``: the grid goes through an MLP in actor and critic (and the exported copy),
+    the action depends on every part of the grid, it has fewer weights than the CNN at the default sizes,
+    a recipe override selects it, and the CNN's levers with it are an error."""
+    from forcegrip_rl.deploy import FlatPolicy
+    from forcegrip_rl.models import GlobalVoxelEncoder, GlobalVoxelMLPEncoder
+    from forcegrip_rl.recipes.config import load_config
+
+    torch.manual_seed(0)
+    agent = make_agent(ModelConfig(**{**SMALL.__dict__, "gvs_encoder": "mlp", "gvs_mlp_hidden": (24,)}))
+    assert isinstance(agent.policy_net.encoder.gvs, GlobalVoxelMLPEncoder)
+    assert isinstance(agent.critic.module.encoder.gvs, GlobalVoxelMLPEncoder)
+    assert isinstance(FlatPolicy(agent).net.encoder.gvs, GlobalVoxelMLPEncoder)
+    torch.nn.init.normal_(agent.policy_net.head.weight, std=0.3)
+    td = fake_obs(5)
+    gvs = td["obs", "gvs"].clone().requires_grad_()
+    td["obs", "gvs"] = gvs
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        agent.policy(td)["action"].sum().backward()
+    assert gvs.grad.shape == (5, 9, 5, 10)
+    assert (gvs.grad.abs().sum(0) > 0).float().mean() > 0.99  # nearly every cell moves the action
+
+    def gvs_weights(cfg: ModelConfig) -> int:
+        return sum(p.numel() for p in make_agent(cfg).policy_net.encoder.gvs.parameters())
+
+    assert isinstance(make_agent(ModelConfig()).policy_net.encoder.gvs, GlobalVoxelEncoder)
+    assert gvs_weights(ModelConfig(gvs_encoder="mlp")) < 0.6 * gvs_weights(ModelConfig())
+    cfg = load_config(None, ["model.gvs_encoder='mlp'", "model.gvs_mlp_hidden=[64, 32]"]).model
+    assert cfg.gvs_encoder == "mlp" and tuple(cfg.gvs_mlp_hidden) == (64, 32)
+    with pytest.raises(ValueError, match="levers of gvs_encoder"):
+        ModelConfig(gvs_encoder="mlp", gvs_bf16=True)
+    with pytest.raises(ValueError, match="'conv' or 'mlp'"):
+        ModelConfig(gvs_encoder="pointnet")

@@ -7,7 +7,13 @@ Importable on its own (no env or simulator needed)::
     agent.policy(td)   # td holds ("obs", "hand"|"object"|"gvs"|"lvs"|"task"); writes "action"
 """
 
-from forcegrip_rl.models.encoders import GlobalVoxelEncoder, LocalVoxelEncoder, ObservationEncoder, VectorEncoder
+from forcegrip_rl.models.encoders import (
+    GlobalVoxelEncoder,
+    GlobalVoxelMLPEncoder,
+    LocalVoxelEncoder,
+    ObservationEncoder,
+    VectorEncoder,
+)
 from forcegrip_rl.models.policy import (
     ACTION_DIM,
     NET_IN_KEYS,
@@ -32,6 +38,7 @@ __all__ = [
     "OBS_KEYS",
     "ForceGripAgent",
     "GlobalVoxelEncoder",
+    "GlobalVoxelMLPEncoder",
     "LocalVoxelEncoder",
     "ModelConfig",
     "ObsNormalizer",

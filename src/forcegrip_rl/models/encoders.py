@@ -26,6 +26,7 @@ from forcegrip_rl.assets import load_hand_spec
 __all__ = [
     "ACTIVATIONS",
     "GlobalVoxelEncoder",
+    "GlobalVoxelMLPEncoder",
     "LocalVoxelEncoder",
     "ObservationEncoder",
     "VectorEncoder",
@@ -155,6 +156,24 @@ class GlobalVoxelEncoder(nn.Module):
         return self.proj[1](F.linear(x.float().flatten(1), weight, linear.bias))
 
 
+class GlobalVoxelMLPEncoder(nn.Module):
+    """MLP over the flattened global voxel grid: (..., 9, 5, 10) -> (..., out_features), a cheaper
+    alternative to :class:`GlobalVoxelEncoder`'s 3D CNN for the same input (matrix products only: on
+    a GPU the CNN's small 3D convolutions were most of an update's time). Layers: ``hidden`` widths,
+    then ``out_features``, an activation after every layer."""
+
+    def __init__(
+        self, grid_shape: Sequence[int], hidden: Sequence[int], out_features: int, activation: type[nn.Module]
+    ):
+        super().__init__()
+        self.grid_shape = tuple(grid_shape)
+        self.out_features = out_features
+        self.net = VectorEncoder(int(torch.tensor(self.grid_shape).prod()), [*hidden, out_features], activation)
+
+    def forward(self, grid: torch.Tensor) -> torch.Tensor:
+        return self.net(grid.flatten(-3))
+
+
 class LocalVoxelEncoder(nn.Module):
     """Per-grid encoder of the 17 local voxel sensors (palm and phalanges).
 
@@ -196,6 +215,8 @@ class ObservationEncoder(nn.Module):
         gvs_bf16: its convolutions under bfloat16 autocast.
         gvs_channels_last: its convolutions in the channels-last layout.
         gvs_im2col: its convolutions as matrix products of their patches.
+        gvs_mlp_hidden: not None: the global voxel grid goes through :class:`GlobalVoxelMLPEncoder`
+            with these hidden widths instead of the CNN (``gvs_channels`` and the CNN's levers unused).
         lvs_grid_features, lvs_features: per-grid and output widths of :class:`LocalVoxelEncoder`.
         activation: key of :data:`ACTIVATIONS`.
         el_off: EL-off ablation: no hand/object/task encoders, their raw vectors are concatenated.
@@ -213,6 +234,7 @@ class ObservationEncoder(nn.Module):
         gvs_bf16: bool = False,
         gvs_channels_last: bool = False,
         gvs_im2col: bool = False,
+        gvs_mlp_hidden: Sequence[int] | None = None,
         lvs_grid_features: int,
         lvs_features: int,
         activation: str,
@@ -230,15 +252,18 @@ class ObservationEncoder(nn.Module):
             self.object = VectorEncoder(sizes["object"], object_widths, act)
             self.task = VectorEncoder(sizes["task"], task_widths, act)
             low_dim = hand_widths[-1] + object_widths[-1] + task_widths[-1]
-        self.gvs = GlobalVoxelEncoder(
-            spec.gvs_shape,
-            gvs_channels,
-            gvs_features,
-            act,
-            bf16=gvs_bf16,
-            channels_last=gvs_channels_last,
-            im2col=gvs_im2col,
-        )
+        if gvs_mlp_hidden is not None:
+            self.gvs = GlobalVoxelMLPEncoder(spec.gvs_shape, gvs_mlp_hidden, gvs_features, act)
+        else:
+            self.gvs = GlobalVoxelEncoder(
+                spec.gvs_shape,
+                gvs_channels,
+                gvs_features,
+                act,
+                bf16=gvs_bf16,
+                channels_last=gvs_channels_last,
+                im2col=gvs_im2col,
+            )
         self.lvs = LocalVoxelEncoder(spec.lvs_shapes, lvs_grid_features, lvs_features, act)
         self.out_features = low_dim + gvs_features + lvs_features
 

@@ -109,6 +109,14 @@ class ModelConfig:
     channels-last) instead of cuDNN's Conv3d: the same function and checkpoints, another kernel (the
     Conv3d backward was 1.05 s and cuDNN's layout transposes 0.33 s of a 2.0 s update at 8192 envs on
     an H100). A throughput lever; excludes ``gvs_channels_last``."""
+    gvs_encoder: str = "conv"
+    """Encoder of the global voxel grid: "conv" (the 3D CNN of ``gvs_channels``) or "mlp" (the
+    flattened 450 cells through an MLP of ``gvs_mlp_hidden`` widths, then ``gvs_features``: the same
+    input at about an eighth of the CNN's multiply-adds, all in matrix products). A throughput lever
+    whose effect on learning needs a same-seed curve; the CNN's levers (``gvs_bf16``,
+    ``gvs_channels_last``, ``gvs_im2col``) apply to "conv" only."""
+    gvs_mlp_hidden: tuple[int, ...] = (256,)
+    """Hidden widths of the "mlp" global voxel encoder."""
     lvs_grid_features: int = 16
     """Embedding width of each of the 17 local voxel grids."""
     lvs_features: int = 128
@@ -136,6 +144,12 @@ class ModelConfig:
         for name in ("gvs_features", "lvs_grid_features", "lvs_features"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"model.{name} must be positive, got {getattr(self, name)!r}")
+        if self.gvs_encoder not in ("conv", "mlp"):
+            raise ValueError(f"model.gvs_encoder must be 'conv' or 'mlp', got {self.gvs_encoder!r}")
+        if self.gvs_encoder == "mlp" and (self.gvs_bf16 or self.gvs_channels_last or self.gvs_im2col):
+            raise ValueError("model.gvs_bf16, gvs_channels_last and gvs_im2col are levers of gvs_encoder = 'conv'")
+        if any(w <= 0 for w in self.gvs_mlp_hidden):
+            raise ValueError(f"model.gvs_mlp_hidden must be positive ints, got {self.gvs_mlp_hidden!r}")
         if self.gvs_channels_last and self.gvs_im2col:
             raise ValueError(
                 "model.gvs_channels_last and model.gvs_im2col exclude each other (im2col is channels-last)"
@@ -271,6 +285,7 @@ class _Net(nn.Module):
             gvs_bf16=cfg.gvs_bf16,
             gvs_channels_last=cfg.gvs_channels_last,
             gvs_im2col=cfg.gvs_im2col,
+            gvs_mlp_hidden=cfg.gvs_mlp_hidden if cfg.gvs_encoder == "mlp" else None,
             lvs_grid_features=cfg.lvs_grid_features,
             lvs_features=cfg.lvs_features,
             activation=cfg.activation,
