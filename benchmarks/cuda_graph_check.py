@@ -6,11 +6,13 @@ substeps a decision ends in the other buffer; one graph replayed from the wrong 
 step every decision and loses resets (found by a review on 2026-12-21, fixed by one graph per start
 buffer). This runs two simulators built alike, one with ``cuda_graph`` and one without, through the same
 random actions and a partial reset, for even and odd ``substeps``, and prints the largest difference of
-their joint coordinates after the first decision and at the end, and of the grip over the run, beside the same numbers
-for two plain runs (the noise floor: contacts' atomic sums make GPU runs differ in the last bits, and
-contacts amplify that over decisions). A wrong graph differs from the first decision on (a dropped
-physics step moves every world); chaos starts at round-off and grows. Expected: graph and plain alike at
-the first decision and within the noise floor's growth after. CPU has no graphs: CUDA only.
+their joint coordinates over the first ``EARLY`` decisions and at the end, and of the grip over the run,
+beside the same numbers for two plain runs (the noise floor: contacts' atomic sums make GPU runs differ in
+the last bits, and contacts amplify that over decisions). A decision that captures a graph runs the plain
+launches' work once, so a graph is first replayed at the second decision (even ``substeps``) or the third
+and fourth (odd: one graph per start buffer); a wrong replay moves every world by a physics step from
+there on, while chaos starts at round-off and grows. Expected: graph and plain alike over the first
+decisions and within the noise floor's growth after. CPU has no graphs: CUDA only.
 (2026-12-21, H100, the earlier two columns only: 0.072 rad / 0.0044 kgf at 4 substeps, 1.81 / 10.9 at 3,
 3.47 / 9.65 at 1, without a floor to tell chaos from a wrong graph.)
 
@@ -26,13 +28,16 @@ import torch
 
 from forcegrip_rl.sim import HandSimulator, SimConfig
 
+EARLY = 5
+"""Decisions compared one by one: they include the first replays of both graphs of an odd ``substeps``."""
+
 
 def run(
     substeps: int, cuda_graph: bool, worlds: int, decisions: int, device: str
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, int]:
-    """The joint coordinates (N, C) after the first and the last decision, the grip per decision (T, N)
-    [kgf] of one simulator (decisions of 1/30 s) and the number of CUDA graphs it captured (0: it stepped
-    without one)."""
+    """The joint coordinates after each of the first ``EARLY`` decisions (EARLY, N, C) and after the last
+    (N, C), the grip per decision (T, N) [kgf] of one simulator (decisions of 1/30 s) and the number of
+    CUDA graphs it captured (0: it stepped without one)."""
     cfg = SimConfig(
         num_worlds=worlds,
         device=device,
@@ -44,15 +49,15 @@ def run(
     sim = HandSimulator(cfg)
     sim.reset()
     g = torch.Generator(device=device).manual_seed(1)
-    grip, q_first = [], None
+    grip, q_early = [], []
     for t in range(decisions):
         sim.step(torch.rand(worlds, 23, generator=g, device=device) * 2.0 - 1.5)  # mostly closing
         if t == decisions // 2:
             sim.reset(torch.arange(worlds, device=device) % 2 == 0)
         grip.append(sim.grip_kgf.clone())
-        if t == 0:
-            q_first = sim._torch_state(sim.state_0)[0].clone()
-    return q_first, sim._torch_state(sim.state_0)[0].clone(), torch.stack(grip), len(sim._graphs)
+        if t < EARLY:
+            q_early.append(sim._torch_state(sim.state_0)[0].clone())
+    return torch.stack(q_early), sim._torch_state(sim.state_0)[0].clone(), torch.stack(grip), len(sim._graphs)
 
 
 def main(argv=None) -> int:
@@ -61,6 +66,8 @@ def main(argv=None) -> int:
     p.add_argument("--decisions", type=int, default=30)
     p.add_argument("--device", default="cuda", help="cuda; cpu only tries the script (no graphs there: all 0)")
     args = p.parse_args(argv)
+    if args.decisions < EARLY:
+        p.error(f"--decisions must be at least {EARLY} (the decisions compared one by one)")
     if args.device.startswith("cuda") and not torch.cuda.is_available():
         print(
             "cuda_graph_check: needs a CUDA device (CPU steps have no graph); --device cpu tries the script",
@@ -68,7 +75,7 @@ def main(argv=None) -> int:
         )
         return 2
     print(
-        "| substeps | graphs captured | joint_q diff after decision 1, graph vs plain / plain vs plain [rad or m] "
+        f"| substeps | graphs captured | max joint_q diff over decisions 1-{EARLY}, graph vs plain / plain vs plain [rad or m] "
         "| final joint_q diff, same pairs | max grip diff over the run, same pairs [kgf] |"
     )
     print("|---|---|---|---|---|")
@@ -77,7 +84,7 @@ def main(argv=None) -> int:
         q1_graph, q_graph, grip_graph, graphs = run(substeps, True, args.worlds, args.decisions, args.device)
         q1_plain, q_plain, grip_plain, _ = run(substeps, False, args.worlds, args.decisions, args.device)
         q1_floor, q_floor, grip_floor, _ = run(substeps, False, args.worlds, args.decisions, args.device)
-        first = [float((q - q1_plain).abs().max()) for q in (q1_graph, q1_floor)]
+        first = [float((q - q1_plain).abs().max()) for q in (q1_graph, q1_floor)]  # over the EARLY decisions
         final = [float((q - q_plain).abs().max()) for q in (q_graph, q_floor)]
         most = [float((g - grip_plain).abs().max()) for g in (grip_graph, grip_floor)]
         cells = " | ".join(f"{a:.3g} / {b:.3g}" for a, b in (first, final, most))

@@ -18,8 +18,9 @@
 # 150): kept for the slice's evaluation. What comes back in $OUT: the checkpoint pieces
 # (epoch_*.pt.part.*), the Warp cache (first only), and results.tar (log.csv, train.txt, eval/,
 # the graph check's table, call.txt: each stage's seconds and the count of compiled kernels).
-# SLICE_EXTRA (more --set overrides for the slice) serves a small CPU trial of this script (the graph
-# check needs CUDA and says so).
+# WORLDS (default 8192: the benchmarks' N) and SLICE_EXTRA (more --set overrides for the slice) serve a
+# small CPU trial of this script (the graph check needs CUDA and says so). Each benchmark's whole output is
+# kept in $OUT/*.log (inside results.tar).
 #   bash benchmarks/gpu_call.sh first|next
 set -uo pipefail
 stage=${1:-}
@@ -28,6 +29,7 @@ out=${OUT:-gpu_out}
 mkdir -p "$out"
 call_s=${CALL_S:-570}
 eval_s=${EVAL_S:-150}
+worlds=${WORLDS:-8192}
 # CHAIN (default c1 since 2026-12-21: RESULTS.md, "The c1_stiff chain", why): which chain the slices
 # continue, recipes/$CHAIN.toml into /tmp/runs/$CHAIN from the pieces in benchmarks/chains/$CHAIN; the c1
 # chain's checkpoint is kept once, as policies/c1.pt (epoch 143), until a slice returns newer pieces
@@ -35,7 +37,7 @@ chain_name=${CHAIN:-c1}
 recipe=recipes/$chain_name.toml
 run=/tmp/runs/$chain_name
 chain=$PWD/benchmarks/chains/$chain_name
-[ -f "$recipe" ] && [ -d "$chain" ] || { echo "gpu_call: CHAIN=$chain_name has no $recipe or $chain" >&2; exit 2; }
+[ -f "$recipe" ] || { echo "gpu_call: CHAIN=$chain_name has no $recipe" >&2; exit 2; }
 t0=${CALL_T0:-$(date +%s)}
 left() { echo $((call_s - ($(date +%s) - t0))); }
 cubins() { find "${WARP_CACHE_PATH:-/nonexistent}" -name '*.cubin' 2>/dev/null | wc -l; }
@@ -48,32 +50,43 @@ if [ "$stage" = first ]; then
   # the CUDA-graph path against plain launches, with the plain-vs-plain floor (RESULTS.md "The CUDA-graph
   # step path": the odd-substep rows differed beyond round-off on 2026-12-21, without a floor)
   s=$(date +%s)
-  timeout 150 python benchmarks/cuda_graph_check.py 2>&1 | grep '^|' | tee "$out/cuda_graph_check.md"
-  rc=${PIPESTATUS[0]}
+  timeout 150 python benchmarks/cuda_graph_check.py >"$out/cuda_graph_check.log" 2>&1
+  rc=$?
+  grep '^|' "$out/cuda_graph_check.log"
   note "cuda_graph_check: rc $rc, $(($(date +%s) - s)) s"
   # the iteration cap under a learned grasp (the scripted load's tail is too short to bind: RESULTS.md,
-  # "The iteration cap, measured"): policies/c1.pt records the load at 8192 worlds, each setting replays it
+  # "The iteration cap, measured"): policies/c1.pt records the load, each setting replays it
   s=$(date +%s)
-  timeout 190 python benchmarks/solver_sweep.py --worlds 8192 --decisions 60 --policy policies/c1.pt \
-    --recipe recipes/c1.toml --only baseline,gapfix_it14,gapfix_it12 --breakdown none --max-minutes 2.5 \
-    --out "$out/solver_cap_policy.jsonl" 2>&1 | grep -v '^Module' | grep -v '^{' | tail -6
-  rc=${PIPESTATUS[0]}
+  timeout 170 python benchmarks/solver_sweep.py --worlds "$worlds" --decisions 60 --policy policies/c1.pt \
+    --recipe recipes/c1.toml --only baseline,gapfix_it14,gapfix_it12 --breakdown none --max-minutes 2.2 \
+    --out "$out/solver_cap_policy.jsonl" >"$out/solver_cap_policy.log" 2>&1
+  rc=$?
+  grep -v '^Module' "$out/solver_cap_policy.log" | grep -v '^{' | tail -6
   note "solver cap under the learned grasp: rc $rc, $(($(date +%s) - s)) s"
 elif [ ! -f /tmp/gpu_call_loop.done ]; then
-  # once per machine: the whole loop at 8192 envs from a trained agent (collection pays for a learned grasp;
-  # the 2026-12-21 row started from a fresh one), on the default physics, beside the solver's cap at 14
+  # once per machine (after both rows and the levers ran): the whole loop from a trained agent (collection
+  # pays for a learned grasp; the 2026-12-21 row started from a fresh one), on the default physics, beside the
+  # solver's cap at 14; then the MLP global-voxel encoder against the CNN, update alone (RESULTS.md, "The MLP
+  # global-voxel encoder")
   s=$(date +%s)
-  for cap in "" 14; do
-    timeout 110 python benchmarks/train_throughput.py --worlds 8192 --epochs 2 --tf32 --fused-adam --init policies/c1.pt \
-      ${cap:+--sim solver_iterations=$cap} --out "$out/train_throughput_init.jsonl" 2>&1 | grep '^{' | cut -c1-200
+  ok=1
+  for cap in 20 14; do
+    timeout 110 python benchmarks/train_throughput.py --worlds "$worlds" --epochs 2 --tf32 --fused-adam \
+      --init policies/c1.pt --sim solver_iterations=$cap --out "$out/train_throughput_init.jsonl" \
+      >"$out/train_throughput_init_cap$cap.log" 2>&1
+    rc=$?
+    [ "$rc" = 0 ] || ok=
+    note "loop from policies/c1.pt, solver cap $cap: rc $rc"
   done
-  # the MLP global-voxel encoder against the CNN, update alone (RESULTS.md, "The MLP global-voxel encoder")
-  SYNTH=1 timeout 150 bash benchmarks/gpu_update_levers.sh 8192 base gvsmlp | tail -1 | cut -c1-200
-  touch /tmp/gpu_call_loop.done
-  note "loop from policies/c1.pt and the gvsmlp lever: $(($(date +%s) - s)) s"
+  SYNTH=1 timeout 150 bash benchmarks/gpu_update_levers.sh "$worlds" base gvsmlp >/dev/null 2>&1
+  rc=$?
+  [ "$rc" = 0 ] || ok=
+  note "update levers base, gvsmlp: rc $rc (levers_log.txt)"
+  [ -n "$ok" ] && touch /tmp/gpu_call_loop.done
+  note "loop rows and levers: $(($(date +%s) - s)) s"
 fi
 train_s=$(($(left) - eval_s))
-if [ "$train_s" -ge 60 ]; then
+if [ "$train_s" -ge 90 ]; then
   s=$(date +%s)
   [ "$stage" = first ] && keep=1 || keep=
   # the chain's committed pieces (a later session on a fresh machine) continue it; none: a new chain
@@ -81,7 +94,10 @@ if [ "$train_s" -ge 60 ]; then
   if ls "$chain"/epoch_*.pt.part.* >/dev/null 2>&1; then
     ckpt_in=$chain
   elif [ "$chain_name" = c1 ]; then
-    ckpt_in=/tmp/chain_c1 && mkdir -p $ckpt_in && cp policies/c1.pt $ckpt_in/epoch_000143.pt.part.00 && cp "$chain/log.csv" $ckpt_in/
+    # the piece's name carries the checkpoint's epoch (gpu_train_slice.sh names the joined file after it)
+    epoch=$(python -c "import torch; print(torch.load('policies/c1.pt', map_location='cpu', weights_only=False)['epoch'])")
+    ckpt_in=/tmp/chain_c1 && mkdir -p $ckpt_in && cp policies/c1.pt "$(printf '%s/epoch_%06d.pt.part.00' $ckpt_in "$epoch")" &&
+      { [ ! -f "$chain/log.csv" ] || cp "$chain/log.csv" $ckpt_in/; }
   fi
   # DEADLINE: the slice's steps end before the packing below, which must run before the tool's limit
   CKPT_IN=$ckpt_in RECIPE=$recipe KEEP_CACHE=$keep EVAL_EPISODES=${EVAL_EPISODES:-2048} DEADLINE=$((t0 + call_s - 15)) \

@@ -28,7 +28,9 @@ def grip_rise(grip: torch.Tensor, low: float, high: float) -> torch.Tensor:
     inside = (grip[:-1] >= low) & (grip[:-1] < high)
     rise = torch.where(inside, grip[1:] - grip[:-1], torch.zeros_like(grip[1:]))
     count = inside.sum(0)
-    return torch.where(count >= 2, rise.sum(0) / count.clamp(min=1), torch.full_like(count, float("nan"), dtype=grip.dtype))
+    return torch.where(
+        count >= 2, rise.sum(0) / count.clamp(min=1), torch.full_like(count, float("nan"), dtype=grip.dtype)
+    )
 
 
 def measure(recipe: str | None, worlds: int, decisions: int, step: float, device: str, seed: int) -> dict:

@@ -18,7 +18,9 @@ Levers (off by default, each a flag) let a change be measured against the baseli
 
 ``--init CHECKPOINT`` starts from a trained agent in its own env (its physics, curriculum and phase), so
 that collection pays for a learned grasp's solver work (a fresh agent's grasp is light: in a training run
-collection slowed 1.3x as the policy learned to hold, RESULTS.md). ``--synthetic`` times normalizer, GAE and update alone on synthetic rollouts of the same keys and
+collection slowed 1.3x as the policy learned to hold, RESULTS.md; ``env_only`` still replays random
+actions, so under ``--init`` only ``collect`` pays for the learned grasp). ``--sim KEY=VALUE`` overrides
+the physics (``env.sim``, nested keys dotted: ``hand.drive_ke=10``). ``--synthetic`` times normalizer, GAE and update alone on synthetic rollouts of the same keys and
 shapes (no env: nothing to compile, seconds on a fresh GPU machine). ``--model KEY=VALUE`` changes the network (a ModelConfig field, Python literal), e.g. a cheaper global
 voxel encoder; ``--profile K`` adds the K operators with the most device time in one more update
 (torch.profiler), so that the update's milliseconds can be attributed.
@@ -58,10 +60,13 @@ def bench(n: int, args) -> dict:
     ckpt = None
     if args.init:  # a trained agent, in its own env: its physics, curriculum and phase (a learned grasp's load)
         from forcegrip_rl.recipes.trained import checkpoint_env, load_agent
-        from forcegrip_rl.runs import load_checkpoint
+        from forcegrip_rl.runs import CheckpointError, load_checkpoint
 
-        ckpt = load_checkpoint(args.init)
-        _, agent = load_agent(ckpt, device)
+        try:
+            ckpt = load_checkpoint(args.init)
+        except (CheckpointError, OSError) as e:
+            raise SystemExit(f"train_throughput: --init: {e}") from None
+        ckpt_cfg, agent = load_agent(ckpt, device)
         agent.train()
     else:
         agent = make_agent(ModelConfig(**args.model), device)
@@ -87,14 +92,12 @@ def bench(n: int, args) -> dict:
     if args.synthetic:
         return bench_update_alone(n, args, agent, loss_module, optimizer, gae, ppo)
     if ckpt is not None:
-        env = checkpoint_env(load_agent(ckpt, device)[0], ckpt, n, device, 0, {"sim": args.sim})
-    else:
+        env = checkpoint_env(ckpt_cfg, ckpt, n, device, 0, {"sim": args.sim})
+    else:  # --sim through the config loader, as --init's: checked keys and values, nested groups (hand.drive_ke)
+        from forcegrip_rl.recipes.trained import env_config
+
         physics = load_config(args.recipe).env.sim if args.recipe else PhysicsConfig()
-        try:
-            physics = dataclasses.replace(physics, **args.sim)
-        except TypeError as e:  # a key that PhysicsConfig has not
-            raise SystemExit(f"train_throughput: --sim: {e}") from None
-        env = make_env(EnvConfig(curriculum=args.curriculum, sim=physics), n, device, 0)
+        env = make_env(env_config(EnvConfig(curriculum=args.curriculum, sim=physics), {"sim": args.sim}), n, device, 0)
         env.curriculum.advance(0)
     td = env.reset()
     epochs = []
@@ -277,6 +280,18 @@ def model_overrides(items: list[str], flag: str = "--model") -> dict:
     return out
 
 
+def nested(flat: dict) -> dict:
+    """``{"hand.drive_ke": 10}`` as ``{"hand": {"drive_ke": 10}}`` (the config loader's nested tables)."""
+    out: dict = {}
+    for key, value in flat.items():
+        *groups, leaf = key.split(".")
+        table = out
+        for g in groups:
+            table = table.setdefault(g, {})
+        table[leaf] = value
+    return out
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--worlds", type=int, nargs="+", default=[4])
@@ -318,7 +333,7 @@ def main(argv=None) -> int:
             "--init takes the network and the physics from the checkpoint: leave out --model, --recipe and --synthetic"
         )
     args.model = model_overrides(args.model)
-    args.sim = model_overrides(args.sim, "--sim")
+    args.sim = nested(model_overrides(args.sim, "--sim"))
     from forcegrip_rl.recipes.config import ConfigError
 
     for n in args.worlds:

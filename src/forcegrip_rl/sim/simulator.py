@@ -439,7 +439,7 @@ class HandSimulator:
             warnings.warn(
                 f"substeps={self.cfg.substeps} is odd: its two alternating CUDA graphs differed from plain launches "
                 "beyond round-off on an H100 (benchmarks/RESULTS.md, 'The CUDA-graph step path'), not yet told "
-                "from chaos; set SimConfig.cuda_graph=False for plain launches",
+                "from chaos; set SimConfig.cuda_graph=False (a recipe's env.sim.cuda_graph=false) for plain launches",
                 RuntimeWarning,
                 stacklevel=2,
             )
