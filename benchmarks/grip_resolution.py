@@ -34,13 +34,13 @@ def grip_rise(grip: torch.Tensor, low: float, high: float) -> torch.Tensor:
 
 
 def measure(recipe: str | None, worlds: int, decisions: int, step: float, device: str, seed: int) -> dict:
+    from forcegrip_rl.envs import EnvConfig, make_sim_config
     from forcegrip_rl.recipes.config import load_config
-    from forcegrip_rl.sim import HandSimulator, PhysicsConfig, SimConfig
+    from forcegrip_rl.sim import HandSimulator, PhysicsConfig
 
     physics = load_config(recipe).env.sim if recipe else PhysicsConfig()
     physics = dataclasses.replace(physics, hold_time=2.0 * decisions * physics.decision_dt, on_overflow="warn")
-    fields = {f.name: getattr(physics, f.name) for f in dataclasses.fields(PhysicsConfig)}
-    sim = HandSimulator(SimConfig(**fields, num_worlds=worlds, device=device, seed=seed))
+    sim = HandSimulator(make_sim_config(EnvConfig(sim=physics), worlds, device, seed))
     sim.reset()
     action = flexion_action(worlds, sim.torch_device) * (step / 0.5)  # flexion_action closes at 0.5
     grip = []

@@ -265,7 +265,7 @@ def profile_update(device, fn, top: int) -> list[dict]:
     ]
 
 
-def model_overrides(items: list[str], flag: str = "--model") -> dict:
+def literal_overrides(items: list[str], flag: str = "--model") -> dict:
     """``KEY=VALUE`` strings (VALUE a Python literal) as keyword arguments (of ModelConfig for
     ``--model``, of PhysicsConfig for ``--sim``)."""
     out = {}
@@ -332,8 +332,8 @@ def main(argv=None) -> int:
         p.error(
             "--init takes the network and the physics from the checkpoint: leave out --model, --recipe and --synthetic"
         )
-    args.model = model_overrides(args.model)
-    args.sim = nested(model_overrides(args.sim, "--sim"))
+    args.model = literal_overrides(args.model)
+    args.sim = nested(literal_overrides(args.sim, "--sim"))
     from forcegrip_rl.recipes.config import ConfigError
 
     for n in args.worlds:

@@ -14,6 +14,7 @@ nothing about TensorDicts or RL; ``forcegrip_rl.models.policy`` wraps them.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import torch
@@ -166,9 +167,8 @@ class GlobalVoxelMLPEncoder(nn.Module):
         self, grid_shape: Sequence[int], hidden: Sequence[int], out_features: int, activation: type[nn.Module]
     ):
         super().__init__()
-        self.grid_shape = tuple(grid_shape)
         self.out_features = out_features
-        self.net = VectorEncoder(int(torch.tensor(self.grid_shape).prod()), [*hidden, out_features], activation)
+        self.net = VectorEncoder(math.prod(grid_shape), [*hidden, out_features], activation)
 
     def forward(self, grid: torch.Tensor) -> torch.Tensor:
         return self.net(grid.flatten(-3))
