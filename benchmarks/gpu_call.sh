@@ -2,14 +2,12 @@
 # One device call of the GPU plan (benchmarks/chains/README.md), its stages in order of value, each
 # given what is left of the call's time, everything it writes gathered so that it comes back through
 # the device tool's 8-file limit.
-#   first: cuda_graph_check.py (the CUDA-graph path against plain launches, with a noise floor), the
-#          solver's iteration cap under a learned grasp (solver_sweep.py --policy policies/c1.pt), then a
-#          slice of the chain (CHAIN below) with its evaluation (gpu_train_slice.sh), from the pieces
-#          committed in benchmarks/chains/$CHAIN (none: a new chain). The loop's split, the
-#          update levers and the solver cap were measured on 2026-12-21 (RESULTS.md).
-#   next:  (a later call on the same warm machine) the whole loop at 8192 envs from policies/c1.pt
-#          (train_throughput.py --init, solver cap 20 and 14) and the MLP global-voxel encoder's update
-#          (gpu_update_levers.sh base gvsmlp), the machine's first `next` only, then the chain's next slice, resumed from /tmp/runs.
+#   first: cuda_graph_check.py (the CUDA-graph path against plain launches, with a noise floor: confirms the
+#          odd-substeps fix of 2026-12-21), then a slice of the chain (CHAIN below) with its evaluation
+#          (gpu_train_slice.sh), from the pieces committed in benchmarks/chains/$CHAIN (none: a new chain).
+#   next:  (a later call on the same warm machine) the chain's next slice, resumed from /tmp/runs.
+# The loop's split, the update levers, the solver cap under a learned grasp and the loop from a trained
+# agent were measured on 2026-12-21 (RESULTS.md); their commands are in RESULTS.md's rows.
 # Before `first`: `. .device/p2/gpu-env.sh`, the Warp cache unpacked into $WARP_CACHE_PATH. Before
 # `next`: `export PYTHONPATH=/tmp/gpu-site:$PWD/src WARP_CACHE_PATH=/tmp/wc`.
 # CALL_S (default 570): the seconds this call may use, under the tool's 600 s limit, counted from
@@ -18,10 +16,10 @@
 # 150): kept for the slice's evaluation. What comes back in $OUT: the checkpoint pieces
 # (epoch_*.pt.part.*), the Warp cache (first only), and results.tar (log.csv, train.txt, eval/,
 # the graph check's table, call.txt: each stage's seconds and the count of compiled kernels).
-# WORLDS (default 8192: the benchmarks' N) and SLICE_EXTRA (more --set overrides for the slice) serve a
-# small CPU trial of this script (the graph check needs CUDA and says so). Each benchmark's whole output is
-# kept in $OUT/*.log (inside results.tar).
-#   bash benchmarks/gpu_call.sh first|next
+# SLICE_EXTRA (more --set overrides for the slice), EVAL_EPISODES and SQUEEZE_EPISODES serve a small CPU
+# trial of this script (the graph check needs CUDA and says so). The graph check's whole output is kept in
+# $OUT/cuda_graph_check.log (inside results.tar).
+#   [CHAIN=c1_gvsmlp] bash benchmarks/gpu_call.sh first|next
 set -uo pipefail
 stage=${1:-}
 case $stage in first | next) ;; *) echo "gpu_call: the stage is 'first' or 'next', got '$stage'" >&2; exit 2 ;; esac
@@ -29,10 +27,10 @@ out=${OUT:-gpu_out}
 mkdir -p "$out"
 call_s=${CALL_S:-570}
 eval_s=${EVAL_S:-150}
-worlds=${WORLDS:-8192}
-# CHAIN (default c1 since 2026-12-21: RESULTS.md, "The c1_stiff chain", why): which chain the slices
-# continue, recipes/$CHAIN.toml into /tmp/runs/$CHAIN from the pieces in benchmarks/chains/$CHAIN; the c1
-# chain's checkpoint is kept once, as policies/c1.pt (epoch 143), until a slice returns newer pieces
+# CHAIN (default c1 since 2026-12-21: RESULTS.md, "The c1_stiff chain", why; c1_gvsmlp: its twin with the MLP
+# global-voxel encoder, for the same-seed learning curve): which chain the slices continue,
+# recipes/$CHAIN.toml into /tmp/runs/$CHAIN from the pieces in benchmarks/chains/$CHAIN; the c1 chain's
+# checkpoint is kept once, as policies/c1.pt (the shipped policy, epoch 419), until a slice returns newer pieces
 chain_name=${CHAIN:-c1}
 recipe=recipes/$chain_name.toml
 run=/tmp/runs/$chain_name
@@ -48,42 +46,12 @@ note() { echo "$*" | tee -a "$out/call.txt"; }
 note "gpu_call $stage: $(date -u +%FT%TZ), commit $(git rev-parse --short HEAD 2>/dev/null) (git metadata), sources $(bash benchmarks/source_hash.sh), $(nvidia-smi -L 2>/dev/null | head -1)"
 if [ "$stage" = first ]; then
   # the CUDA-graph path against plain launches, with the plain-vs-plain floor (RESULTS.md "The CUDA-graph
-  # step path": the odd-substep rows differed beyond round-off on 2026-12-21, without a floor)
+  # step path": the odd-substep graphs were wrong on 2026-12-21, fixed since; expected: every row within the floor)
   s=$(date +%s)
   timeout 150 python benchmarks/cuda_graph_check.py >"$out/cuda_graph_check.log" 2>&1
   rc=$?
   grep '^|' "$out/cuda_graph_check.log"
   note "cuda_graph_check: rc $rc, $(($(date +%s) - s)) s"
-  # the iteration cap under a learned grasp (the scripted load's tail is too short to bind: RESULTS.md,
-  # "The iteration cap, measured"): policies/c1.pt records the load, each setting replays it
-  s=$(date +%s)
-  timeout 170 python benchmarks/solver_sweep.py --worlds "$worlds" --decisions 60 --policy policies/c1.pt \
-    --recipe recipes/c1.toml --only baseline,gapfix_it14,gapfix_it12 --breakdown none --max-minutes 2.2 \
-    --out "$out/solver_cap_policy.jsonl" >"$out/solver_cap_policy.log" 2>&1
-  rc=$?
-  grep -v '^Module' "$out/solver_cap_policy.log" | grep -v '^{' | tail -6
-  note "solver cap under the learned grasp: rc $rc, $(($(date +%s) - s)) s"
-elif [ ! -f /tmp/gpu_call_loop.done ]; then
-  # once per machine (after both rows and the levers ran): the whole loop from a trained agent (collection
-  # pays for a learned grasp; the 2026-12-21 row started from a fresh one), on the default physics, beside the
-  # solver's cap at 14; then the MLP global-voxel encoder against the CNN, update alone (RESULTS.md, "The MLP
-  # global-voxel encoder")
-  s=$(date +%s)
-  ok=1
-  for cap in 20 14; do
-    timeout 110 python benchmarks/train_throughput.py --worlds "$worlds" --epochs 2 --tf32 --fused-adam \
-      --init policies/c1.pt --sim solver_iterations=$cap --out "$out/train_throughput_init.jsonl" \
-      >"$out/train_throughput_init_cap$cap.log" 2>&1
-    rc=$?
-    [ "$rc" = 0 ] || ok=
-    note "loop from policies/c1.pt, solver cap $cap: rc $rc"
-  done
-  SYNTH=1 timeout 150 bash benchmarks/gpu_update_levers.sh "$worlds" base gvsmlp >/dev/null 2>&1
-  rc=$?
-  [ "$rc" = 0 ] || ok=
-  note "update levers base, gvsmlp: rc $rc (levers_log.txt)"
-  [ -n "$ok" ] && touch /tmp/gpu_call_loop.done
-  note "loop rows and levers: $(($(date +%s) - s)) s"
 fi
 train_s=$(($(left) - eval_s))
 if [ "$train_s" -ge 90 ]; then

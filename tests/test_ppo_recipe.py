@@ -195,6 +195,15 @@ def test_evaluate_cli_writes_table_and_can_squeeze(tmp_path):
     assert squeeze["f_max_kgf"] == 8.0  # the env's force scale, also the plot's ideal line
     assert squeeze["points"] <= squeeze["episodes"] and sum(squeeze["dropped_per_level"]) <= 3
     assert (out / "can_squeeze_epoch000002.png").is_file()
+    # each level in two envs side by side (env i holds level i % 3): exactly 3 episodes per level, split
+    # 2 + 1 between its envs as Table 2 splits its episodes; a count that is not a multiple is refused
+    squeeze_argv = ["--checkpoint", str(run_dir), "--can-squeeze", "--levels", "3", "--device", "cpu"]
+    wide = out / "wide"
+    assert evaluate_main([*squeeze_argv, "--episodes", "3", "--num-envs", "6", "--out", str(wide)]) == 0
+    squeeze = json.loads((wide / "can_squeeze_epoch000002.json").read_text())
+    assert squeeze["num_envs"] == 6 and squeeze["episodes"] == 9 and len(squeeze["dropped_per_level"]) == 3
+    assert squeeze["points"] <= 9 and sum(squeeze["dropped_per_level"]) <= 9
+    assert evaluate_main([*squeeze_argv, "--episodes", "3", "--num-envs", "4", "--out", str(wide)]) == 2
 
 
 def test_a_mesh_file_object_trains_resumes_and_evaluates(tmp_path, capsys):

@@ -207,6 +207,7 @@ def can_squeeze(
     *,
     levels: Sequence[float],
     settle_steps: int = 30,
+    num_envs: int | None = None,
     device: str = "auto",
     seed: int = 12345,
     deterministic: bool = True,
@@ -215,9 +216,13 @@ def can_squeeze(
     video: Path | None = None,
     keyframes: int = 0,
 ) -> dict[str, Any]:
-    """Can-squeeze study: ``episodes`` episodes at each trigger level; Pearson r and the points
+    """Can-squeeze study: exactly ``episodes`` episodes at each trigger level; Pearson r and the points
     (r is NaN, null in the JSON, with fewer than two points). ``video`` and ``keyframes`` render
-    the first episode of the last level's env (as in :func:`evaluate`)."""
+    the first episode of the last level's first env (as in :func:`evaluate`).
+
+    ``num_envs`` (a multiple of ``len(levels)``; default ``len(levels) x min(episodes, training envs //
+    len(levels))``): env i holds level ``i % len(levels)``, so each level runs in ``num_envs / len(levels)``
+    envs side by side and its episodes are split among them as in :func:`evaluate`."""
     ckpt = load_checkpoint(checkpoint)
     dev = resolve_device(device)
     cfg, agent = load_agent(ckpt, dev)
@@ -234,17 +239,25 @@ def can_squeeze(
             f"episodes must be >= 1 and settle_steps in [0, {length}) (the episode length), "
             f"got {episodes} and {settle_steps}"
         )
-    env = checkpoint_env(cfg, ckpt, len(levels), dev, seed, overrides)
+    n_levels = len(levels)
+    if num_envs is not None and (num_envs < 1 or num_envs % n_levels):
+        raise ConfigError(f"num_envs must be a multiple of the {n_levels} trigger levels, got {num_envs}")
+    copies = num_envs // n_levels if num_envs else min(episodes, max(1, cfg.env.num_envs // n_levels))
+    per_env = math.ceil(episodes / copies)
+    # env i = copy i // levels of level i % levels; the first copies run per_env episodes, the rest one
+    # fewer: exactly `episodes` per level
+    quota = torch.full((copies, n_levels), per_env, device=dev)
+    quota[episodes - (per_env - 1) * copies :] = per_env - 1
+    quota = quota.reshape(-1, 1)
+    env = checkpoint_env(cfg, ckpt, copies * n_levels, dev, seed, overrides)
     f_max = env.config.f_max  # [kgf] at u = 1
-    recorder = _recorder(env, video, keyframes, world=len(levels) - 1)
-    data = rollout(env, agent, episodes, length, deterministic, progress, recorder)["next"]
+    recorder = _recorder(env, video, keyframes, world=n_levels - 1)
+    data = rollout(env, agent, per_env, length, deterministic, progress, recorder)["next"]
     rendered = recorder.close() if recorder is not None else []
     env.close()
-    u, grip = can_squeeze_points(
-        data["stats", "trigger"], data["stats", "grip_kgf"], data["done"], settle_steps, episodes
-    )
-    ends = counted_episode_ends(data["done"], episodes)  # (levels, T): one env per level
-    dropped = (ends & data["terminated"].reshape(ends.shape)).sum(1)
+    u, grip = can_squeeze_points(data["stats", "trigger"], data["stats", "grip_kgf"], data["done"], settle_steps, quota)
+    ends = counted_episode_ends(data["done"], quota)  # (envs, T)
+    dropped = (ends & data["terminated"].reshape(ends.shape)).reshape(copies, n_levels, -1).sum((0, 2))
     return {
         "checkpoint": ckpt["path"],
         "epoch": ckpt["epoch"],
@@ -254,6 +267,7 @@ def can_squeeze(
         "episodes": int(ends.sum()),
         "dropped_per_level": dropped.tolist(),
         "levels": [float(v) for v in levels],
+        "num_envs": copies * n_levels,
         "f_max_kgf": f_max,
         "trigger": u.tolist(),
         "grip_kgf": grip.tolist(),
@@ -286,7 +300,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="episodes in total (Table 2 mode, default 1000) or per trigger level (--can-squeeze, default 64)",
     )
     parser.add_argument(
-        "--num-envs", type=int_at_least(1), help="parallel envs in Table 2 mode (default: min(episodes, training envs))"
+        "--num-envs",
+        type=int_at_least(1),
+        help="parallel envs (default: min(episodes, training envs); --can-squeeze: a multiple of the levels, "
+        "default levels x min(episodes, training envs // levels))",
     )
     parser.add_argument("--device", default="auto", help="auto, cpu, cuda or cuda:N")
     parser.add_argument("--seed", type=int, default=12345, help="env and policy seed (default: %(default)s)")
@@ -367,7 +384,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.can_squeeze:
             levels = torch.linspace(0.0, 1.0, args.levels).tolist()
             result = can_squeeze(
-                args.checkpoint, args.episodes or 64, levels=levels, settle_steps=args.settle_steps, **common
+                args.checkpoint,
+                args.episodes or 64,
+                levels=levels,
+                settle_steps=args.settle_steps,
+                num_envs=args.num_envs,
+                **common,
             )
         else:
             result = evaluate(

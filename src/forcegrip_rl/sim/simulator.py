@@ -120,8 +120,7 @@ class PhysicsConfig:
     weights a finger sinks in instead of pushing (full closure about 1 kgf); see docs/choices.md."""
     cuda_graph: bool = True
     """Capture the decision's physics steps in a CUDA graph (CUDA only; an odd ``substeps`` ends a
-    decision in the other state buffer, so it keeps two graphs, one per start buffer, and warns: those
-    differed from plain launches on the GPU beyond round-off, 2026-12-21, not yet told from chaos;
+    decision in the other state buffer, so it keeps two graphs, one per start buffer;
     ``benchmarks/cuda_graph_check.py`` compares the graphs with plain launches)."""
     hand: HandConfig = field(default_factory=HandConfig)
     object: ObjectConfig = field(default_factory=ObjectConfig)
@@ -435,14 +434,6 @@ class HandSimulator:
         self._mj_obj_dof = int(mjm.body_dofadr.numpy()[self._mj_obj_body])
         self._graphs = {}  # id of the state buffer a decision starts from -> the CUDA graph of its steps
         self._use_graphs = self.cfg.cuda_graph
-        if self._use_graphs and self.device.is_cuda and self.cfg.substeps % 2:
-            warnings.warn(
-                f"substeps={self.cfg.substeps} is odd: its two alternating CUDA graphs differed from plain launches "
-                "beyond round-off on an H100 (benchmarks/RESULTS.md, 'The CUDA-graph step path'), not yet told "
-                "from chaos; set SimConfig.cuda_graph=False (a recipe's env.sim.cuda_graph=false) for plain launches",
-                RuntimeWarning,
-                stacklevel=2,
-            )
         self._t_mj_body_mass = wp.to_torch(mjm.body_mass)
         self._t_mj_body_inertia = wp.to_torch(mjm.body_inertia)
         self._drive = self._drive_constants()
@@ -693,9 +684,12 @@ class HandSimulator:
 
         # A graph replays the buffers it was captured with, while the steps swap state_0 and state_1:
         # an odd number of substeps ends a decision in the other buffer, so each start buffer gets
-        # its own graph (one for an even number, two alternating for an odd one).
+        # its own graph (one for an even number, two alternating for an odd one). The swaps are Python's:
+        # a capture makes them (it runs _physics_steps), a replay does not, so after a replay the
+        # references are swapped here as the steps would have (an odd count: once).
         start = id(self.state_0)
         graph = self._graphs.get(start)
+        replay = graph is not None
         if graph is None and self.device.is_cuda and self._use_graphs:
             states = self.state_0, self.state_1
             try:
@@ -710,6 +704,8 @@ class HandSimulator:
                 self.state_0, self.state_1 = states  # the steps below run from where the decision starts
         if graph is not None:
             wp.capture_launch(graph)
+            if replay and self.cfg.substeps % 2:
+                self.state_0, self.state_1 = self.state_1, self.state_0
         else:
             self._physics_steps()
         self._after_step()
