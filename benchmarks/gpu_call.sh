@@ -3,8 +3,9 @@
 # given what is left of the call's time, everything it writes gathered so that it comes back through
 # the device tool's 8-file limit.
 #   first: cuda_graph_check.py (the CUDA-graph path against plain launches, with a noise floor: confirms the
-#          odd-substeps fix of 2026-12-21), then a slice of the chain (CHAIN below) with its evaluation
-#          (gpu_train_slice.sh), from the pieces committed in benchmarks/chains/$CHAIN (none: a new chain).
+#          odd-substeps fix of 2026-12-21), Table 2 of the shipped policy over 100,000 episodes, then a slice of
+#          the chain (CHAIN below) with its evaluation (gpu_train_slice.sh), from the pieces committed in
+#          benchmarks/chains/$CHAIN (none: a new chain).
 #   next:  (a later call on the same warm machine) the chain's next slice, resumed from /tmp/runs.
 # The loop's split, the update levers, the solver cap under a learned grasp and the loop from a trained
 # agent were measured on 2026-12-21 (RESULTS.md); their commands are in RESULTS.md's rows.
@@ -52,6 +53,14 @@ if [ "$stage" = first ]; then
   rc=$?
   grep '^|' "$out/cuda_graph_check.log"
   note "cuda_graph_check: rc $rc, $(($(date +%s) - s)) s"
+  # issue 13's evaluation at scale: the shipped policy's Table 2 over 100,000 whole-task episodes, 8192 envs
+  # side by side (13 episodes each, ~1,200 decisions)
+  s=$(date +%s)
+  timeout 200 python -m forcegrip_rl.recipes.evaluate --checkpoint policies/c1.pt --episodes 100000 --num-envs 8192 \
+    --out "$out/eval100k" --no-progress >"$out/eval100k.log" 2>&1
+  rc=$?
+  tail -2 "$out/eval100k.log"
+  note "Table 2 of policies/c1.pt over 100,000 episodes: rc $rc, $(($(date +%s) - s)) s"
 fi
 train_s=$(($(left) - eval_s))
 if [ "$train_s" -ge 90 ]; then

@@ -273,3 +273,33 @@ def test_a_config_toml_already_in_the_directory_is_kept_not_overwritten(tmp_path
     kept = sorted(p.read_text() for p in run_dir.glob("config.toml.*.old"))
     assert len(kept) == 2 and first in kept
     assert load_config(run_dir / "config.toml").run.epochs == 3
+
+
+def test_staggered_episodes_end_spread_out_and_training_staggers_after_its_resets(tmp_path):
+    """``stagger_episodes`` starts each env's episode clock at a seeded random decision, so each env's
+    first episode ends by the time limit after (length - offset) decisions; ``train`` does it after its
+    resets (``run.stagger_episodes``), so that episodes end in the first epoch that a run without it
+    would end none in (the object's kinematic hold outlasts the episode: no terminations)."""
+    from forcegrip_rl.envs import EnvConfig, make_env
+    from forcegrip_rl.recipes.ppo import stagger_episodes
+
+    length, n = 6, 8
+    env = make_env(EnvConfig(curriculum="C1", episode_length=length), num_envs=n, seed=0)
+    td = env.reset()
+    stagger_episodes(td, length, seed=3)
+    offsets = td["step_count"].reshape(-1).clone()
+    again = env.reset()
+    stagger_episodes(again, length, seed=3)
+    assert torch.equal(again["step_count"].reshape(-1), offsets)  # seeded: an exact resume redraws the same
+    assert len(set(offsets.tolist())) > 1 and int(offsets.max()) < length
+    first_end = torch.full((n,), -1)
+    for t in range(1, length + 1):
+        td["action"] = torch.zeros(n, 23)
+        out, td = env.step_and_maybe_reset(td)
+        done = out["next", "done"].reshape(-1)
+        assert not bool(out["next", "terminated"].any())
+        first_end[(first_end < 0) & done] = t
+    assert torch.equal(first_end, length - offsets)
+
+    log = read_log(train(smoke_config(tmp_path, "env.episode_length=12", "run.epochs=1"))["run_dir"])
+    assert int(log[0]["episodes"]) >= 1  # 8 decisions of 12-decision episodes: only staggered ones end

@@ -171,6 +171,14 @@ class RunConfig:
     ``forcegrip_rl.recipes.ppo``). Rare by default: a reset restarts every episode in flight, and
     with resets every 50 epochs the first GPU C1 run's training ESR dipped by up to 15 points at each
     (recovering over about 5 epochs)."""
+    stagger_episodes: bool = True
+    """After each reset of every env, start each env's episode clock (``step_count``) at a random decision
+    in [0, ``env.episode_length``), so that its first episode is cut short by the time limit at a random
+    point (truncation: it bootstraps) and the envs' episodes end spread over the epochs instead of in
+    waves. Without it every env restarts at once, and the epochs after a reset see first only the early
+    failures end (the C1 chain's resumes, 2026-12-21: training ESR 0.0 at epoch 237, 0.99 two epochs later),
+    and each rollout holds every env at the same point of its episode. Drawn from ``run.seed``, the epoch
+    and the rank, so an exact resume stays exact. Evaluation never staggers."""
     wandb: Literal["offline", "online", "disabled"] = "offline"
     """Weights & Biases mode; files live under ``<run dir>/wandb``."""
     wandb_project: str = "forcegrip"

@@ -122,6 +122,7 @@ __all__ = [
     "make_loss",
     "make_optimizer",
     "normalize_values",
+    "stagger_episodes",
     "train",
     "update",
 ]
@@ -215,6 +216,16 @@ def collect(
                 batch[:, t] = frame
             td = carry
     return batch, td
+
+
+def stagger_episodes(td: TensorDictBase, episode_length: int, seed: int) -> None:
+    """Set every env's ``"step_count"`` in ``td`` (just after a reset of every env) to a random decision in
+    [0, ``episode_length``), drawn from ``seed`` alone: each env's first episode then ends by the time
+    limit after a random share of its length (``run.stagger_episodes``)."""
+    count = td.get("step_count")
+    gen = torch.Generator(device=count.device).manual_seed(seed)
+    offsets = torch.randint(0, episode_length, count.shape, generator=gen, device=count.device)
+    td.set("step_count", offsets.to(count.dtype))
 
 
 # ------------------------------------------------------------------------------------ update
@@ -659,6 +670,8 @@ def _train(
             curriculum.advance(epoch)
             if td is None or epoch % cfg.run.reset_every == 0:
                 td = env.reset()
+                if cfg.run.stagger_episodes:
+                    stagger_episodes(td, env.config.episode_length, seed * 1_000_003 + epoch)
             batch, td = collect(env, agent, td, cfg.ppo.rollout_steps)
             t_collect = time.perf_counter() - t0
             agent.normalizer.update(batch, reduce=ddp.sum if ddp.enabled else None)  # global statistics
