@@ -17,8 +17,8 @@
 # 150): kept for the slice's evaluation. What comes back in $OUT: the checkpoint pieces
 # (epoch_*.pt.part.*), the Warp cache (first only), and results.tar (log.csv, train.txt, eval/,
 # the graph check's table, call.txt: each stage's seconds and the count of compiled kernels).
-# SLICE_EXTRA (more --set overrides for the slice), EVAL_EPISODES and SQUEEZE_EPISODES serve a small CPU
-# trial of this script (the graph check needs CUDA and says so). The graph check's whole output is kept in
+# SLICE_EXTRA (more --set overrides for the slice), EVAL_EPISODES, SQUEEZE_EPISODES and BIG_EVAL_EPISODES
+# serve a small CPU trial of this script (the graph check needs CUDA and says so). The graph check's whole output is kept in
 # $OUT/cuda_graph_check.log (inside results.tar).
 #   [CHAIN=c1_gvsmlp] bash benchmarks/gpu_call.sh first|next
 set -uo pipefail
@@ -53,14 +53,17 @@ if [ "$stage" = first ]; then
   rc=$?
   grep '^|' "$out/cuda_graph_check.log"
   note "cuda_graph_check: rc $rc, $(($(date +%s) - s)) s"
-  # issue 13's evaluation at scale: the shipped policy's Table 2 over 100,000 whole-task episodes, 8192 envs
-  # side by side (13 episodes each, ~1,200 decisions)
-  s=$(date +%s)
-  timeout 200 python -m forcegrip_rl.recipes.evaluate --checkpoint policies/c1.pt --episodes 100000 --num-envs 8192 \
-    --out "$out/eval100k" --no-progress >"$out/eval100k.log" 2>&1
-  rc=$?
-  tail -2 "$out/eval100k.log"
-  note "Table 2 of policies/c1.pt over 100,000 episodes: rc $rc, $(($(date +%s) - s)) s"
+  # issue 13's evaluation at scale: the shipped policy's Table 2 over BIG_EVAL_EPISODES (default 100,000)
+  # whole-task episodes, at most 8192 envs side by side (13 episodes each, ~1,200 decisions); 0 skips it
+  big=${BIG_EVAL_EPISODES:-100000}
+  if [ "$big" -gt 0 ]; then
+    s=$(date +%s)
+    timeout 200 python -m forcegrip_rl.recipes.evaluate --checkpoint policies/c1.pt --episodes "$big" \
+      --num-envs $((big < 8192 ? big : 8192)) --out "$out/eval_big" --no-progress >"$out/eval_big.log" 2>&1
+    rc=$?
+    tail -2 "$out/eval_big.log"
+    note "Table 2 of policies/c1.pt over $big episodes: rc $rc, $(($(date +%s) - s)) s"
+  fi
 fi
 train_s=$(($(left) - eval_s))
 if [ "$train_s" -ge 90 ]; then

@@ -201,7 +201,8 @@ def test_evaluate_cli_writes_table_and_can_squeeze(tmp_path):
     wide = out / "wide"
     assert evaluate_main([*squeeze_argv, "--episodes", "3", "--num-envs", "6", "--out", str(wide)]) == 0
     squeeze = json.loads((wide / "can_squeeze_epoch000002.json").read_text())
-    assert squeeze["num_envs"] == 6 and squeeze["episodes"] == 9 and len(squeeze["dropped_per_level"]) == 3
+    assert squeeze["num_envs"] == 6 and squeeze["episodes"] == 9 and squeeze["episodes_per_level"] == [3, 3, 3]
+    assert len(squeeze["dropped_per_level"]) == 3
     assert squeeze["points"] <= 9 and sum(squeeze["dropped_per_level"]) <= 9
     assert evaluate_main([*squeeze_argv, "--episodes", "3", "--num-envs", "4", "--out", str(wide)]) == 2
 

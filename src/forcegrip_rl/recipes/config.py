@@ -178,7 +178,10 @@ class RunConfig:
     waves. Without it every env restarts at once, and the epochs after a reset see first only the early
     failures end (the C1 chain's resumes, 2026-12-21: training ESR 0.0 at epoch 237, 0.99 two epochs later),
     and each rollout holds every env at the same point of its episode. Drawn from ``run.seed``, the epoch
-    and the rank, so an exact resume stays exact. Evaluation never staggers."""
+    and the rank, so an exact resume stays exact. Evaluation never staggers. The log's episode stats in
+    the first ``env.episode_length`` decisions after such a reset count the shortened first episodes as
+    time-limit ends of full length: the training ESR reads a little high there (for about three epochs at
+    90-decision episodes and 32-decision rollouts), where without staggering it read far low."""
     wandb: Literal["offline", "online", "disabled"] = "offline"
     """Weights & Biases mode; files live under ``<run dir>/wandb``."""
     wandb_project: str = "forcegrip"

@@ -13,8 +13,9 @@ instead (a run's progress in its own phase). ``--set env.key=value`` changes any
 
 Can-squeeze mode builds the env with two extra ``EnvConfig`` fields the env provides for it:
 ``object_shape = "can"`` (a fixed beverage-can-sized cylinder) and ``trigger_levels = [u0, u1,
-...]`` (env i holds the trigger constant at ``trigger_levels[i % len]`` for whole episodes). One
-env per level runs K episodes; each episode, after ``--settle-steps`` decisions, gives one point
+...]`` (env i holds the trigger constant at ``trigger_levels[i % len]`` for whole episodes). Each
+level runs K episodes in ``--num-envs / levels`` envs side by side; each episode, after ``--settle-steps``
+decisions, gives one point
 (mean trigger, mean measured grip force); the result is Pearson r (paper: 0.884), a JSON file and
 a scatter PNG. The wrist is still (a user holding the can; ``--set env.wrist_motion=true`` shakes it
 as P3 does), and the JSON counts the episodes that dropped the can at each level (those that end
@@ -220,8 +221,8 @@ def can_squeeze(
     (r is NaN, null in the JSON, with fewer than two points). ``video`` and ``keyframes`` render
     the first episode of the last level's first env (as in :func:`evaluate`).
 
-    ``num_envs`` (a multiple of ``len(levels)``; default ``len(levels) x min(episodes, training envs //
-    len(levels))``): env i holds level ``i % len(levels)``, so each level runs in ``num_envs / len(levels)``
+    ``num_envs`` (a multiple of ``len(levels)``; default ``len(levels) x min(episodes, max(1, training
+    envs // len(levels)))``): env i holds level ``i % len(levels)``, so each level runs in ``num_envs / len(levels)``
     envs side by side and its episodes are split among them as in :func:`evaluate`."""
     ckpt = load_checkpoint(checkpoint)
     dev = resolve_device(device)
@@ -257,6 +258,7 @@ def can_squeeze(
     env.close()
     u, grip = can_squeeze_points(data["stats", "trigger"], data["stats", "grip_kgf"], data["done"], settle_steps, quota)
     ends = counted_episode_ends(data["done"], quota)  # (envs, T)
+    per_level = ends.reshape(copies, n_levels, -1).sum((0, 2))
     dropped = (ends & data["terminated"].reshape(ends.shape)).reshape(copies, n_levels, -1).sum((0, 2))
     return {
         "checkpoint": ckpt["path"],
@@ -265,6 +267,7 @@ def can_squeeze(
         "paper_r": PAPER_CAN_SQUEEZE_R["ForceGrip"],
         "points": len(u),
         "episodes": int(ends.sum()),
+        "episodes_per_level": per_level.tolist(),
         "dropped_per_level": dropped.tolist(),
         "levels": [float(v) for v in levels],
         "num_envs": copies * n_levels,
