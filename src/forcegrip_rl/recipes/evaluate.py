@@ -67,6 +67,15 @@ __all__ = ["can_squeeze", "evaluate", "main", "markdown_table", "rollout"]
 KEEP_KEYS = [("next", k) for k in ("reward", "done", "terminated", "truncated", "stats")]
 
 
+def episode_quota(episodes: int, envs: int, device) -> torch.Tensor:
+    """(envs,) episodes each env contributes so that together they give exactly ``episodes``: the first
+    ``episodes mod envs`` envs (all, when it divides) ``ceil(episodes / envs)``, the others one fewer."""
+    per_env = math.ceil(episodes / envs)
+    quota = torch.full((envs,), per_env, device=device)
+    quota[episodes - (per_env - 1) * envs :] = per_env - 1
+    return quota
+
+
 @torch.no_grad()
 def rollout(
     env: ForceGripTransformedEnv,
@@ -156,10 +165,9 @@ def evaluate(
     cfg, agent = load_agent(ckpt, dev)
     torch.manual_seed(seed)
     n = num_envs or min(episodes, cfg.env.num_envs)
-    per_env = math.ceil(episodes / n)
-    # The first (episodes mod n) envs contribute per_env episodes, the others one fewer: exactly K.
-    quota = torch.full((n, 1), per_env, device=dev)
-    quota[episodes - (per_env - 1) * n :] = per_env - 1
+    quota = episode_quota(episodes, n, dev)
+    per_env = int(quota[0])
+    quota = quota.unsqueeze(1)
     env = checkpoint_env(cfg, ckpt, n, dev, seed, env_overrides or {}, phase)
     stage = env.curriculum.stage
     recorder = _recorder(env, video, keyframes)
@@ -244,12 +252,10 @@ def can_squeeze(
     if num_envs is not None and (num_envs < 1 or num_envs % n_levels):
         raise ConfigError(f"num_envs must be a multiple of the {n_levels} trigger levels, got {num_envs}")
     copies = num_envs // n_levels if num_envs else min(episodes, max(1, cfg.env.num_envs // n_levels))
-    per_env = math.ceil(episodes / copies)
-    # env i = copy i // levels of level i % levels; the first copies run per_env episodes, the rest one
-    # fewer: exactly `episodes` per level
-    quota = torch.full((copies, n_levels), per_env, device=dev)
-    quota[episodes - (per_env - 1) * copies :] = per_env - 1
-    quota = quota.reshape(-1, 1)
+    # env i = copy i // levels of level i % levels: each level's copies share its episodes as Table 2's envs do
+    copy_quota = episode_quota(episodes, copies, dev)
+    per_env = int(copy_quota[0])
+    quota = copy_quota.repeat_interleave(n_levels).unsqueeze(1)
     env = checkpoint_env(cfg, ckpt, copies * n_levels, dev, seed, overrides)
     f_max = env.config.f_max  # [kgf] at u = 1
     recorder = _recorder(env, video, keyframes, world=n_levels - 1)
@@ -258,8 +264,8 @@ def can_squeeze(
     env.close()
     u, grip = can_squeeze_points(data["stats", "trigger"], data["stats", "grip_kgf"], data["done"], settle_steps, quota)
     ends = counted_episode_ends(data["done"], quota)  # (envs, T)
-    per_level = ends.reshape(copies, n_levels, -1).sum((0, 2))
-    dropped = (ends & data["terminated"].reshape(ends.shape)).reshape(copies, n_levels, -1).sum((0, 2))
+    dropped = ends & data["terminated"].reshape(ends.shape)
+    per_level, dropped = (x.reshape(copies, n_levels, -1).sum((0, 2)) for x in (ends, dropped))
     return {
         "checkpoint": ckpt["path"],
         "epoch": ckpt["epoch"],
