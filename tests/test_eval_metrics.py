@@ -1,5 +1,6 @@
 """Evaluation metrics and plots on hand-made rollouts with known answers (no env needed)."""
 
+import json
 import math
 from pathlib import Path
 
@@ -200,3 +201,33 @@ def test_curves_cli_names_the_current_folder_and_writes_where_it_says(tmp_path, 
     assert seen == [["C4"]]
     printed = Path(capsys.readouterr().out.strip())
     assert printed == tmp_path / "noext.png" and printed.read_bytes()[:4] == b"\x89PNG"
+
+
+def _table2_eval(folder: Path, epoch: int, label: str, esr: float, r: float | None = None) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    result = {"label": label, "epoch": epoch, "episodes": 2048, "esr": esr, "pr": 0.6, "fr": 0.5, "stage": "P3"}
+    (folder / f"table2_epoch{epoch:06d}.json").write_text(json.dumps(result))
+    if r is not None:
+        (folder / f"can_squeeze_epoch{epoch:06d}.json").write_text(json.dumps({"epoch": epoch, "pearson_r": r}))
+
+
+def test_table2_of_runs_takes_each_runs_evaluation_at_the_same_budget(tmp_path, capsys):
+    from forcegrip_rl.recipes.table2 import main as table2_main
+
+    _table2_eval(tmp_path / "c4" / "eval", 100, "C4", 0.50)
+    _table2_eval(tmp_path / "c4" / "eval", 236, "C4", 0.70)
+    _table2_eval(tmp_path / "c4" / "eval", 400, "C4", 0.90)
+    _table2_eval(tmp_path / "c1", 236, "C1", 0.97, r=0.99)  # a folder of evaluations (evaluate --out)
+    _table2_eval(tmp_path / "c1", 300, "C1", 0.98)
+    out = tmp_path / "table2.md"
+    assert table2_main([str(tmp_path / "c4"), str(tmp_path / "c1"), "--epoch", "250", "--out", str(out)]) == 0
+    lines = out.read_text().splitlines()
+    assert capsys.readouterr().out.splitlines() == lines
+    # the paper's order (C1 before C4), each run at its latest evaluation at or before epoch 250, the can
+    # squeeze only where that epoch has one
+    assert lines[2] == "| c1 | C1 | 236 | 2048 | 97.00 (81.30) | 0.600 (0.635) | 0.500 (0.607) | 0.990 (0.884) |"
+    assert lines[3] == "| c4 | C4 | 236 | 2048 | 70.00 (75.33) | 0.600 (0.589) | 0.500 (0.123) | - |"
+    assert table2_main([str(tmp_path / "c4")]) == 0
+    assert "| c4 | C4 | 400 |" in capsys.readouterr().out  # default: the latest
+    assert table2_main([str(tmp_path / "c4"), "--epoch", "99"]) == 2
+    assert "no table2_epochNNNNNN.json at or before epoch 99" in capsys.readouterr().err
