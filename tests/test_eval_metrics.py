@@ -220,7 +220,10 @@ def test_table2_of_runs_takes_each_runs_evaluation_at_the_same_budget(tmp_path, 
     _table2_eval(tmp_path / "c1", 236, "C1", 0.97, r=0.99)  # a folder of evaluations (evaluate --out)
     _table2_eval(tmp_path / "c1", 300, "C1", 0.98)
     out = tmp_path / "table2.md"
-    assert table2_main([str(tmp_path / "c4"), str(tmp_path / "c1"), "--epoch", "250", "--out", str(out)]) == 0
+    png = tmp_path / "table2.png"
+    args = [str(tmp_path / "c4"), str(tmp_path / "c1"), "--epoch", "250", "--out", str(out), "--png", str(png)]
+    assert table2_main(args) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     lines = out.read_text().splitlines()
     assert capsys.readouterr().out.splitlines() == lines
     # the paper's order (C1 before C4), each run at its latest evaluation at or before epoch 250, the can

@@ -1,4 +1,4 @@
-"""Figures: the can-squeeze scatter and training curves (matplotlib, Agg canvas, PNG files).
+"""Figures: the can-squeeze scatter, training curves and Table 2 beside the paper's (matplotlib, Agg canvas, PNG files).
 
 Uses ``matplotlib.figure.Figure`` with the Agg canvas directly, so no pyplot state or display is
 involved.
@@ -7,7 +7,7 @@ involved.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import torch
@@ -16,7 +16,7 @@ from matplotlib.figure import Figure
 
 from forcegrip_rl.runs import CSVLog
 
-__all__ = ["can_squeeze_figure", "read_log", "tracking_figure", "training_curves"]
+__all__ = ["can_squeeze_figure", "read_log", "table2_figure", "tracking_figure", "training_curves"]
 
 
 def _save(fig: Figure, path: str | Path) -> Path:
@@ -144,4 +144,28 @@ def training_curves(
     ax.set_ylabel(column)
     ax.grid(alpha=0.3)
     ax.legend()
+    return _save(fig, path)
+
+
+def table2_figure(
+    rows: Sequence[Mapping[str, float | str]],
+    paper: Mapping[str, Mapping[str, float]],
+    path: str | Path,
+) -> Path:
+    """Table 2 as bars: one panel each for ESR [%], PR and FR, a bar per row (``run``, ``label``,
+    ``esr`` in [0, 1], ``pr``, ``fr``) and beside it, hatched, the paper's number of the column the row
+    reproduces (``paper[label]``; none for a label the paper lacks). Returns the PNG path."""
+    fig = Figure(figsize=(3.2 * 3, 3.6))
+    x = torch.arange(len(rows)).numpy()
+    for i, (key, name, factor) in enumerate((("esr", "ESR [%]", 100.0), ("pr", "PR", 1.0), ("fr", "FR", 1.0))):
+        ax = fig.add_subplot(1, 3, i + 1)
+        ours = [float(row[key]) * factor for row in rows]
+        ref = [paper.get(str(row["label"]), {}).get(key, math.nan) * factor for row in rows]
+        ax.bar(x - 0.2, ours, width=0.4, label="this project")
+        ax.bar(x + 0.2, ref, width=0.4, color="none", edgecolor="0.3", hatch="//", label="paper")
+        ax.set_xticks(x, [str(row["run"]) for row in rows], rotation=45, ha="right")
+        ax.set_title(name)
+        ax.grid(axis="y", alpha=0.3)
+    fig.legend(*fig.axes[0].get_legend_handles_labels(), loc="upper center", ncol=2, bbox_to_anchor=(0.5, 1.06))
+    fig.tight_layout()
     return _save(fig, path)

@@ -1,7 +1,7 @@
 """Table 2 of several runs beside the paper's, from their evaluations (one markdown table).
 
     python -m forcegrip_rl.recipes.table2 runs/c1 runs/c4 runs/pr_off --out table2.md
-    python -m forcegrip_rl.recipes.table2 benchmarks/chains/* --epoch 236
+    python -m forcegrip_rl.recipes.table2 benchmarks/chains/* --epoch 236 --png table2.png
 
 Each argument is a run directory (its evaluations are in ``<run>/eval``) or a folder of evaluations
 (``evaluate --out``): the ``table2_epochNNNNNN.json`` files ``recipes.evaluate`` writes and, beside them,
@@ -23,10 +23,11 @@ from pathlib import Path
 from typing import Any
 
 from forcegrip_rl.eval.metrics import PAPER_CAN_SQUEEZE_R, PAPER_TABLE2
+from forcegrip_rl.eval.plots import table2_figure
 from forcegrip_rl.recipes.cli import int_at_least
 from forcegrip_rl.runs import atomic_write
 
-__all__ = ["main", "markdown", "row_of"]
+__all__ = ["in_paper_order", "main", "markdown", "row_of"]
 
 _EVAL = re.compile(r"^table2_epoch(\d{6})\.json$")
 
@@ -65,14 +66,19 @@ def _cell(ours: float | None, paper: float | None, fmt: str, factor: float = 1.0
     return mine if paper is None else f"{mine} ({format(paper * factor, fmt)})"
 
 
+def in_paper_order(rows: Sequence[Mapping[str, Any]]) -> list[Mapping[str, Any]]:
+    """The rows in the order of the paper's Table 2 (C1..C6, PR-off, EL-off), then by run name."""
+    order = {label: i for i, label in enumerate(PAPER_TABLE2)}
+    return sorted(rows, key=lambda r: (order.get(r["label"], len(order)), r["label"], r["run"]))
+
+
 def markdown(rows: Sequence[Mapping[str, Any]]) -> str:
     """The rows as one table, the paper's numbers in parentheses, in the paper's order."""
-    order = {label: i for i, label in enumerate(PAPER_TABLE2)}
     lines = [
         "| run | column | epoch | episodes | ESR % (paper) | PR (paper) | FR (paper) | can-squeeze r (paper) |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    for row in sorted(rows, key=lambda r: (order.get(r["label"], len(order)), r["label"], r["run"])):
+    for row in in_paper_order(rows):
         paper = PAPER_TABLE2.get(row["label"], {})
         lines.append(
             f"| {row['run']} | {row['label']} | {row['epoch']} | {row['episodes']} "
@@ -90,6 +96,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--epoch", type=int_at_least(0), help="each run's latest evaluation at or before this epoch (default: latest)"
     )
     p.add_argument("--out", help="also write the table to this markdown file")
+    p.add_argument("--png", help="also draw the table as bars beside the paper's (PNG)")
     args = p.parse_args(argv)
     try:
         rows = [row_of(Path(run), args.epoch) for run in args.runs]
@@ -101,10 +108,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         table = markdown(rows)
         if args.out:
             atomic_write(args.out, table)
+        print(table, end="")
+        if args.png:
+            print(f"figure: {table2_figure(in_paper_order(rows), PAPER_TABLE2, args.png)}", file=sys.stderr)
     except (OSError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    print(table, end="")
     return 0
 
 
