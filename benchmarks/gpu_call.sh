@@ -17,7 +17,7 @@
 # 150): kept for the slice's evaluation. What comes back in $OUT: the checkpoint pieces
 # (epoch_*.pt.part.*), the Warp cache (first only), and results.tar (log.csv, train.txt, eval/,
 # the graph check's table, call.txt: each stage's seconds and the count of compiled kernels).
-# SLICE_EXTRA (more --set overrides for the slice), EVAL_EPISODES, SQUEEZE_EPISODES and BIG_EVAL_EPISODES
+# GRAPH_CHECK=0 skips the graph check. SLICE_EXTRA (more --set overrides for the slice), EVAL_EPISODES, SQUEEZE_EPISODES and BIG_EVAL_EPISODES
 # serve a small CPU trial of this script (the graph check needs CUDA and says so). The graph check's whole output is kept in
 # $OUT/cuda_graph_check.log (inside results.tar).
 #   [CHAIN=c1_gvsmlp] bash benchmarks/gpu_call.sh first|next
@@ -48,11 +48,14 @@ note "gpu_call $stage: $(date -u +%FT%TZ), commit $(git rev-parse --short HEAD 2
 if [ "$stage" = first ]; then
   # the CUDA-graph path against plain launches, with the plain-vs-plain floor (RESULTS.md "The CUDA-graph
   # step path": the odd-substep graphs were wrong on 2026-12-21, fixed since; expected: every row within the floor)
-  s=$(date +%s)
-  timeout 150 python benchmarks/cuda_graph_check.py >"$out/cuda_graph_check.log" 2>&1
-  rc=$?
-  grep '^|' "$out/cuda_graph_check.log"
-  note "cuda_graph_check: rc $rc, $(($(date +%s) - s)) s"
+  # (GRAPH_CHECK=0 skips it: a call short of device time keeps the evaluation)
+  if [ "${GRAPH_CHECK:-1}" != 0 ]; then
+    s=$(date +%s)
+    timeout 150 python benchmarks/cuda_graph_check.py >"$out/cuda_graph_check.log" 2>&1
+    rc=$?
+    grep '^|' "$out/cuda_graph_check.log"
+    note "cuda_graph_check: rc $rc, $(($(date +%s) - s)) s"
+  fi
   # issue 13's evaluation at scale: the shipped policy's Table 2 over BIG_EVAL_EPISODES (default 100,000)
   # whole-task episodes, at most 8192 envs side by side (13 episodes each, ~1,200 decisions); 0 skips it
   big=${BIG_EVAL_EPISODES:-100000}
