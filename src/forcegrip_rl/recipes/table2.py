@@ -1,7 +1,7 @@
 """Table 2 of several runs beside the paper's, from their evaluations (one markdown table).
 
     python -m forcegrip_rl.recipes.table2 runs/c1 runs/c4 runs/pr_off --out table2.md
-    python -m forcegrip_rl.recipes.table2 benchmarks/chains/* --epoch 236 --png table2.png
+    python -m forcegrip_rl.recipes.table2 benchmarks/chains/*/ --epoch 236 --png table2.png
 
 Each argument is a run directory (its evaluations are in ``<run>/eval``) or a folder of evaluations
 (``evaluate --out``): the ``table2_epochNNNNNN.json`` files ``recipes.evaluate`` writes and, beside them,
