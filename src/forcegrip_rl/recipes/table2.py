@@ -7,9 +7,9 @@ Each argument is a run directory (its evaluations are in ``<run>/eval``) or a fo
 (``evaluate --out``): the ``table2_epochNNNNNN.json`` files ``recipes.evaluate`` writes and, beside them,
 ``can_squeeze_epochNNNNNN.json``. Of each folder the table takes the latest Table 2 evaluation at or
 before ``--epoch`` (default: the latest), so runs compare at the same training budget, and the can
-squeeze of that same epoch where there is one. A row is labelled by the column of the paper's Table 2
-column its run reproduces (C1..C6, PR-off, EL-off: from the run's config) and named by its folder (two
-runs of one column, e.g. ``c1`` and its ``c1_gvsmlp`` twin, are two rows); rows follow the paper's order.
+squeeze of that same epoch where there is one. A row names its folder and the column of the paper's
+Table 2 its run reproduces (C1..C6, PR-off, EL-off: the evaluation's ``label``, from the run's config);
+two runs of one column (e.g. ``c1`` and its ``c1_gvsmlp`` twin) are two rows, in the paper's order.
 """
 
 from __future__ import annotations
@@ -49,14 +49,13 @@ def row_of(folder: Path, epoch: int | None = None) -> dict[str, Any]:
         at = "" if epoch is None else f" at or before epoch {epoch}"
         raise ValueError(f"{evals} has no table2_epochNNNNNN.json{at} (recipes.evaluate writes them)")
     at_epoch, path = usable[-1]
+    squeeze = path.with_name(f"can_squeeze_epoch{at_epoch:06d}.json")
     try:
         result = json.loads(path.read_text())
         row = {key: result[key] for key in ("label", "epoch", "episodes", "esr", "pr", "fr")}
+        row["r"] = json.loads(squeeze.read_text())["pearson_r"] if squeeze.is_file() else None
     except (json.JSONDecodeError, KeyError, TypeError) as err:
-        raise ValueError(f"{path} is not a Table 2 evaluation ({err})") from None
-    row["stage"] = result.get("stage")
-    squeeze = path.with_name(f"can_squeeze_epoch{at_epoch:06d}.json")
-    row["r"] = json.loads(squeeze.read_text()).get("pearson_r") if squeeze.is_file() else None
+        raise ValueError(f"{path} or its can squeeze is not an evaluation ({err})") from None
     row["run"] = (evals.parent if evals.name == "eval" else evals).resolve().name
     return row
 
